@@ -1,0 +1,45 @@
+# Two commands: `make run` and `make test`. Both install what they need (`make setup`).
+PYTHON ?= /usr/bin/python3
+NP ?= 2
+export OMPI_ALLOW_RUN_AS_ROOT = 1
+export OMPI_ALLOW_RUN_AS_ROOT_CONFIRM = 1
+export OMPI_MCA_rmaps_base_oversubscribe = 1
+export XDG_CACHE_HOME = $(CURDIR)/.cache
+export OMP_NUM_THREADS = 1
+export OPENBLAS_NUM_THREADS = 1
+
+DEBIAN_PACKAGES = liggghts libliggghts-dev liggghts-doc python3-dolfinx python3-gmsh \
+	python3-meshio python3-mpi4py python3-h5py python3-scipy python3-matplotlib \
+	python3-pytest python3-tqdm python3-pint python3-pydantic openmpi-bin libopenblas0-pthread
+STAMP = .cache/setup.stamp
+
+.PHONY: setup run test settle compress settle-mpi clean
+setup: $(STAMP)
+$(STAMP): Makefile
+	@missing=$$(for p in $(DEBIAN_PACKAGES); do dpkg-query -W -f='$${Status}\n' $$p 2>/dev/null \
+	  | grep -q 'install ok installed' || echo $$p; done); \
+	if [ -n "$$missing" ]; then \
+	  echo "installing:$$missing"; \
+	  SUDO=$$( [ "$$(id -u)" = 0 ] || echo sudo ); \
+	  $$SUDO apt-get update -q && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -q \
+	    --no-install-recommends $$missing; \
+	fi
+	@$(PYTHON) -c "import dolfinx, gmsh, meshio, mpi4py, h5py, scipy, matplotlib, pint, pydantic, pytest"
+	@mkdir -p .cache && touch $@
+
+run: compress
+
+settle: setup
+	$(PYTHON) -m orchestrator run cases/settle.toml --out runs/settle
+
+compress: setup
+	$(PYTHON) -m orchestrator run cases/compress.toml --out runs/compress
+
+settle-mpi: setup
+	mpirun -np $(NP) $(PYTHON) -m orchestrator run cases/settle.toml --out runs/settle-mpi
+
+test: setup
+	$(PYTHON) -m pytest -q tests
+
+clean:
+	rm -rf runs .cache

@@ -1,0 +1,265 @@
+"""DEM adapter: LIGGGHTS as the orchestrator sees it.
+
+A few verbs over :class:`adapters.liggghts.Liggghts`: run a template, read the pair and
+wall contact lists, read and write particle state, swap a wall mesh. Units are SI
+(m, kg, s, N), the unit system of the whole tool.
+
+Contact lists come from ``compute pair/gran/local`` and ``compute wall/gran/local``.
+The C API does not give their row count. In serial it is recovered exactly as
+``sum/ave`` of an id column (``compute reduce``); under MPI each rank holds an unknown
+share of the rows, so the table is written by a ``dump local`` at full precision and
+read back on every rank. Both routes are tested against each other.
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from string import Template
+
+import numpy as np
+
+from adapters.liggghts import Liggghts
+
+TEMPLATES = Path(__file__).resolve().parent.parent / "ligghts_inputs"
+
+# Column layout of the local computes for the keywords requested below; the order is
+# fixed by LIGGGHTS (pos, vel, id, force, force_normal, force_tangential, ..., delta).
+PAIR_KEYWORDS = "pos id force force_normal force_tangential delta"
+PAIR_COLUMNS = {"xi": slice(0, 3), "xj": slice(3, 6), "ids": slice(6, 8), "periodic": 8,
+                "force": slice(9, 12), "force_normal": slice(12, 15),
+                "force_tangential": slice(15, 18), "overlap": 18}
+PAIR_NCOLS = 19
+WALL_KEYWORDS = "pos id force force_normal force_tangential delta"
+WALL_COLUMNS = {"point": slice(0, 3), "x": slice(3, 6), "mesh": 6, "triangle": 7, "particle": 8,
+                "force": slice(9, 12), "force_normal": slice(12, 15),
+                "force_tangential": slice(15, 18), "overlap": 18}
+WALL_NCOLS = 19
+
+
+class DeckTemplate(Template):
+    """LIGGGHTS input templates use ``@{name}``: ``${name}`` is LIGGGHTS' own syntax."""
+    delimiter = "@"
+
+
+def render(name: str, **values) -> str:
+    """The template ``ligghts_inputs/<name>`` with ``@{key}`` replaced by ``values``."""
+    return DeckTemplate((TEMPLATES / name).read_text()).substitute(values)
+
+
+@dataclass
+class PairContacts:
+    """Particle–particle contacts. ``force`` acts on particle ``i``; ``normal`` points i → j."""
+    i: np.ndarray
+    j: np.ndarray
+    xi: np.ndarray
+    xj: np.ndarray
+    overlap: np.ndarray
+    force: np.ndarray
+    force_normal: np.ndarray
+    force_tangential: np.ndarray
+
+    @property
+    def branch(self) -> np.ndarray:
+        return self.xj - self.xi
+
+    @property
+    def normal(self) -> np.ndarray:
+        b = self.branch
+        return b / np.linalg.norm(b, axis=1, keepdims=True)
+
+    def __len__(self):
+        return len(self.i)
+
+
+@dataclass
+class WallContacts:
+    """Particle–wall contacts. ``force`` acts on the particle; ``point`` is on the wall."""
+    mesh: np.ndarray
+    triangle: np.ndarray
+    particle: np.ndarray
+    x: np.ndarray
+    point: np.ndarray
+    overlap: np.ndarray
+    force: np.ndarray
+    force_normal: np.ndarray
+    force_tangential: np.ndarray
+
+    def __len__(self):
+        return len(self.particle)
+
+
+def _pair_contacts(t: np.ndarray) -> PairContacts:
+    c = PAIR_COLUMNS
+    ids = t[:, c["ids"]].astype(np.int64)
+    return PairContacts(ids[:, 0], ids[:, 1], t[:, c["xi"]], t[:, c["xj"]], t[:, c["overlap"]],
+                        t[:, c["force"]], t[:, c["force_normal"]], t[:, c["force_tangential"]])
+
+
+def _wall_contacts(t: np.ndarray) -> WallContacts:
+    c = WALL_COLUMNS
+    as_int = lambda k: t[:, c[k]].astype(np.int64)  # noqa: E731
+    return WallContacts(as_int("mesh"), as_int("triangle"), as_int("particle"), t[:, c["x"]],
+                        t[:, c["point"]], t[:, c["overlap"]], t[:, c["force"]],
+                        t[:, c["force_normal"]], t[:, c["force_tangential"]])
+
+
+class Dem:
+    """LIGGGHTS with named wall meshes and contact-list access.
+
+    ``walls`` maps a wall name to its STL path; the wall's mesh index in
+    ``compute wall/gran/local`` is its position in that order.
+    """
+
+    PAIR, WALL = "cpl", "cwl"
+
+    def __init__(self, lmp: Liggghts, wall_model: str, workdir: Path, wall_keywords: str = ""):
+        self.lmp = lmp
+        self.wall_model = wall_model
+        self.wall_keywords = wall_keywords
+        self.workdir = Path(workdir)
+        self.walls: dict[str, Path] = {}
+        self.route = "memory" if lmp.comm.size == 1 else "dump"
+        self.run_time = 0.0
+
+    # --- setup -------------------------------------------------------------------
+
+    def run_template(self, name: str, **values):
+        self.lmp.commands(render(name, **values))
+
+    def define_pair_computes(self):
+        """The pair contact compute; call once, after ``pair_style``."""
+        self.lmp.commands(f"compute {self.PAIR} all pair/gran/local {PAIR_KEYWORDS}\n"
+                          f"compute {self.PAIR}_s all reduce sum c_{self.PAIR}[7]\n"
+                          f"compute {self.PAIR}_a all reduce ave c_{self.PAIR}[7]")
+
+    def set_walls(self, walls: dict[str, Path], moving: tuple[str, ...] = ()):
+        """Define (or redefine) every wall mesh, the wall fix and the wall compute.
+
+        Particles, their velocities and the pair contact history are kept; the
+        particle–wall contact history is dropped (LIGGGHTS cannot keep it across a
+        re-import, see the library facts note).
+        """
+        self._drop_walls()
+        self.walls = {k: Path(v) for k, v in walls.items()}
+        lines = [f"fix wall_{k} all mesh/surface/stress file {p} type 1 stress on"
+                 for k, p in self.walls.items()]
+        lines.append(f"fix walls all wall/gran {self.wall_model} mesh n_meshes {len(self.walls)} "
+                     f"meshes {' '.join('wall_' + k for k in self.walls)} {self.wall_keywords}")
+        lines.append(f"compute {self.WALL} all wall/gran/local {WALL_KEYWORDS}")
+        lines.append(f"compute {self.WALL}_s all reduce sum c_{self.WALL}[9]")
+        lines.append(f"compute {self.WALL}_a all reduce ave c_{self.WALL}[9]")
+        self.lmp.commands("\n".join(lines))
+        self.moving = moving
+
+    def _drop_walls(self):
+        if not self.walls:
+            return
+        self.lmp.commands(f"uncompute {self.WALL}_a\nuncompute {self.WALL}_s\nuncompute {self.WALL}\n"
+                          "unfix walls\n" + "\n".join(f"unfix wall_{k}" for k in self.walls))
+
+    def swap_mesh(self, name: str, stl: Path):
+        """Replace one wall's mesh by a new STL file, keeping the particles."""
+        walls = dict(self.walls)
+        walls[name] = Path(stl)
+        self.set_walls(walls)
+
+    def wall_index(self, name: str) -> int:
+        return list(self.walls).index(name)
+
+    # --- state -------------------------------------------------------------------
+
+    def run(self, steps: int):
+        """Advance ``steps`` LIGGGHTS time steps; the time spent is added to ``run_time`` (s)."""
+        t = time.perf_counter()
+        self.lmp.command(f"run {int(steps)}")
+        self.run_time += time.perf_counter() - t
+
+    def refresh(self):
+        """``run 0``: forces and contact lists for the present positions."""
+        self.lmp.command("run 0 post no")
+
+    def positions(self) -> np.ndarray:
+        """All particle centres ordered by id, shape (natoms, 3) (m)."""
+        return self.lmp.gather("x", 3)
+
+    def set_positions(self, x: np.ndarray):
+        self.lmp.scatter("x", x)
+
+    def velocities(self) -> np.ndarray:
+        return self.lmp.gather("v", 3)
+
+    def set_velocities(self, v: np.ndarray):
+        self.lmp.scatter("v", v)
+
+    def net_forces(self) -> np.ndarray:
+        """Net force on each particle ordered by id, shape (natoms, 3) (N), as of the last run."""
+        return self.lmp.gather("f", 3)
+
+    def radii(self) -> np.ndarray:
+        return self.lmp.gather("radius", 1)[:, 0]
+
+    # --- contact lists -----------------------------------------------------------
+
+    def _count(self, cid: str) -> int:
+        total = self.lmp.compute_scalar(cid + "_s")
+        return 0 if total == 0 else int(round(total / self.lmp.compute_scalar(cid + "_a")))
+
+    def _table(self, cid: str, ncols: int, route: str | None = None) -> np.ndarray:
+        route = route or self.route
+        if route == "memory":
+            return self.lmp.compute_local_array(cid, self._count(cid), ncols)
+        return self._dump_table(cid, ncols)
+
+    def _dump_table(self, cid: str, ncols: int) -> np.ndarray:
+        comm = self.lmp.comm
+        path = None
+        if comm.rank == 0:
+            fd, path = tempfile.mkstemp(prefix=f"{cid}.", suffix=".dump", dir=self.workdir)
+            os.close(fd)
+        path = comm.bcast(path, root=0)
+        cols = " ".join(f"c_{cid}[{k + 1}]" for k in range(ncols))
+        fmt = " ".join(["%.17g"] * ncols)
+        self.lmp.commands(f"dump cdump all local 1 {path} {cols}\n"
+                          f'dump_modify cdump format "{fmt}"\n'
+                          "run 0 post no\nundump cdump")
+        table = None
+        if comm.rank == 0:
+            lines = Path(path).read_text().splitlines()
+            n = int(lines[3])
+            table = np.loadtxt(lines[9:9 + n], ndmin=2).reshape(n, ncols)
+            os.unlink(path)
+        return comm.bcast(table, root=0)
+
+    def pair_contacts(self, route: str | None = None) -> PairContacts:
+        """Pair contacts of the present state (call :meth:`refresh` after moving anything)."""
+        return _pair_contacts(self._table(self.PAIR, PAIR_NCOLS, route))
+
+    def wall_contacts(self, route: str | None = None) -> WallContacts:
+        return _wall_contacts(self._table(self.WALL, WALL_NCOLS, route))
+
+    def contact_counts(self) -> tuple[int, int]:
+        """(pair, wall) contact counts over all ranks, exact under MPI too."""
+        return self._count(self.PAIR), self._count(self.WALL) if self.walls else 0
+
+    def wall_force(self, name: str, contacts: WallContacts | None = None) -> np.ndarray:
+        """Total force the particles exert on one wall (N), summed from its contacts."""
+        w = contacts if contacts is not None else self.wall_contacts()
+        return -w.force[w.mesh == self.wall_index(name)].sum(axis=0)
+
+
+def unbalanced_ratio(net_force: np.ndarray, contact_forces: list[np.ndarray]) -> float:
+    """YADE's ``unbalancedForce``: mean over particles of |net force| over mean |contact force|.
+
+    ``net_force`` (n, 3) includes gravity and walls; ``contact_forces`` are (m_k, 3)
+    arrays of pair and wall contact forces. 0 contacts and 0 net force give 0; contacts
+    with no force give inf.
+    """
+    magnitudes = np.concatenate([np.linalg.norm(f, axis=1) for f in contact_forces] + [np.zeros(0)])
+    mean_net = float(np.linalg.norm(net_force, axis=1).mean()) if len(net_force) else 0.0
+    mean_contact = float(magnitudes.mean()) if len(magnitudes) else 0.0
+    if mean_contact == 0.0:
+        return 0.0 if mean_net == 0.0 else float("inf")
+    return mean_net / mean_contact

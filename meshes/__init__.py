@@ -1,0 +1,1 @@
+"""Geometry: gmsh builds the tube wall, end caps and punch; STL out for LIGGGHTS."""

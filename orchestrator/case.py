@@ -1,0 +1,268 @@
+"""Case files: TOML with units, validated into typed settings in SI (m, kg, s, N, Pa, rad).
+
+Every dimensional value is a string with a unit ("30 mm", "193 GPa"), parsed with pint
+and converted to SI. Errors name the field, the value and the allowed range or unit.
+"""
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+from typing import Literal, Optional
+
+import pint
+import pydantic
+from pydantic import BaseModel, Field, root_validator, validator
+
+UREG = pint.UnitRegistry()
+SI_UNITS = {"m": "length", "kg/m^3": "density", "N/m": "stiffness", "Pa": "pressure",
+            "s": "time", "m/s": "velocity", "m/s^2": "acceleration", "rad": "angle"}
+EXAMPLES = {"m": "30 mm", "kg/m^3": "7800 kg/m^3", "N/m": "2e5 N/m", "Pa": "193 GPa",
+            "s": "1e-6 s", "m/s": "0.5 m/s", "m/s^2": "9.81 m/s^2", "rad": "90 deg"}
+
+SCENES = ("settle", "compress")
+
+
+class CaseError(ValueError):
+    """A case file that cannot be run; ``messages`` lists every problem found."""
+
+    def __init__(self, messages: list[str]):
+        super().__init__("\n".join(messages))
+        self.messages = messages
+
+
+def quantity(value, unit: str) -> float:
+    """``value`` ("30 mm") converted to the SI ``unit`` ("m"); raises ValueError with the reason."""
+    kind = SI_UNITS[unit]
+    if isinstance(value, bool) or not isinstance(value, (str, int, float)):
+        raise ValueError(f"expected a {kind} with a unit, e.g. \"{EXAMPLES[unit]}\"")
+    if isinstance(value, (int, float)) and unit != "rad":
+        raise ValueError(f"missing unit: expected a {kind}, e.g. \"{EXAMPLES[unit]}\"")
+    try:
+        q = UREG.Quantity(value) if isinstance(value, str) else UREG.Quantity(value, "rad")
+    except (pint.errors.PintError, ValueError, TypeError, AttributeError):
+        raise ValueError(f"cannot read \"{value}\" as a {kind}, e.g. \"{EXAMPLES[unit]}\"") from None
+    if not isinstance(q, pint.Quantity):
+        raise ValueError(f"missing unit: expected a {kind}, e.g. \"{EXAMPLES[unit]}\"")
+    if q.dimensionless and unit != "rad":
+        raise ValueError(f"missing unit: expected a {kind}, e.g. \"{EXAMPLES[unit]}\"")
+    try:
+        return float(q.to(unit).magnitude)
+    except pint.errors.DimensionalityError:
+        raise ValueError(f"unit \"{q.units:~}\" is not a {kind} (expected e.g. \"{EXAMPLES[unit]}\")") from None
+
+
+def Q(unit: str, default=..., **limits):
+    """A dimensional field in SI ``unit``; ``limits`` are pydantic's gt/ge/lt/le in SI."""
+    return Field(default, unit=unit, **limits)
+
+
+class Section(BaseModel):
+    class Config:
+        extra = "forbid"
+        validate_assignment = True
+
+    @validator("*", pre=True)
+    def _units(cls, value, field):
+        unit = field.field_info.extra.get("unit")
+        return quantity(value, unit) if unit and value is not None else value
+
+
+class Tube(Section):
+    """Tube blank. For DEM-only scenes the bore (D − 2t) is a rigid wall."""
+    outer_diameter: float = Q("m", gt=0, le=1.0)
+    wall_thickness: float = Q("m", gt=0)
+    bend_radius: float = Q("m", 0.0, ge=0)
+    bend_angle: float = Q("rad", 0.0, ge=0, le=math.pi)
+    straight_length: float = Q("m", gt=0, le=10.0)
+    wall_segments: int = Field(48, ge=8, le=1024)
+
+    @property
+    def bore_radius(self) -> float:
+        return self.outer_diameter / 2 - self.wall_thickness
+
+    @root_validator(skip_on_failure=True)
+    def _geometry(cls, v):
+        if v["wall_thickness"] >= v["outer_diameter"] / 2:
+            raise ValueError(f"wall_thickness = {v['wall_thickness'] * 1e3:g} mm: must be less than "
+                             f"half the outer_diameter ({v['outer_diameter'] * 500:g} mm)")
+        if v["bend_angle"] > 0 and v["bend_radius"] <= v["outer_diameter"] / 2:
+            raise ValueError(f"bend_radius = {v['bend_radius'] * 1e3:g} mm: must exceed half the "
+                             f"outer_diameter ({v['outer_diameter'] * 500:g} mm) when bend_angle > 0")
+        return v
+
+
+class Particles(Section):
+    """Monodisperse steel or cast-iron balls, linear (hooke/stiffness) contacts."""
+    diameter: float = Q("m", gt=0)
+    density: float = Q("kg/m^3", gt=0, le=30000)
+    kn: Optional[float] = Q("N/m", None, gt=0, le=1e12)
+    kt: Optional[float] = Q("N/m", None, gt=0, le=1e12)
+    youngs_modulus: Optional[float] = Q("Pa", None, gt=0, le=1e13)
+    poisson_ratio: Optional[float] = Field(None, ge=0, lt=0.5)
+    characteristic_velocity: float = Q("m/s", 1.0, gt=0)
+    friction: float = Field(0.05, ge=0, le=10)
+    wall_friction: float = Field(0.05, ge=0, le=10)
+    fill_fraction: Optional[float] = Field(None, gt=0, le=0.64)
+    count: Optional[int] = Field(None, ge=1, le=5_000_000)
+
+    @root_validator(skip_on_failure=True)
+    def _choices(cls, v):
+        if (v["fill_fraction"] is None) == (v["count"] is None):
+            raise ValueError("give exactly one of fill_fraction (0 < f <= 0.64) or count")
+        if v["kn"] is None and v["youngs_modulus"] is None:
+            raise ValueError("give the stiffness: kn (and optionally kt), or youngs_modulus and poisson_ratio")
+        if v["kn"] is not None and v["youngs_modulus"] is not None:
+            raise ValueError("give kn/kt or youngs_modulus/poisson_ratio, not both")
+        if v["youngs_modulus"] is not None and v["poisson_ratio"] is None:
+            raise ValueError("poisson_ratio is required with youngs_modulus (0 <= nu < 0.5)")
+        return v
+
+    @property
+    def mass(self) -> float:
+        return self.density * math.pi * self.diameter ** 3 / 6
+
+    def stiffness(self) -> tuple[float, float]:
+        """(kn, kt) in N/m. From E and ν: Hertz linearised at the characteristic velocity
+        (kn = 16/15 √R* E* (15 m* V² / (16 √R* E*))^(1/5), kt = kn·2(1−ν)/(2−ν))."""
+        if self.kn is not None:
+            return self.kn, self.kt if self.kt is not None else self.kn
+        nu, r_eff, m_eff = self.poisson_ratio, self.diameter / 4, self.mass / 2
+        e_eff = self.youngs_modulus / (2 * (1 - nu ** 2))
+        kn = 16 / 15 * math.sqrt(r_eff) * e_eff * (
+            15 * m_eff * self.characteristic_velocity ** 2 / (16 * math.sqrt(r_eff) * e_eff)) ** 0.2
+        return kn, kn * 2 * (1 - nu) / (2 - nu)
+
+    def critical_timestep(self) -> float:
+        """sqrt(m / k): Verlet's limit for the stiffest mode of a chain of balls, with
+        k = max(kn, 2.5 kt) so the rotational mode of a sheared ball is covered too (s)."""
+        kn, kt = self.stiffness()
+        return math.sqrt(self.mass / max(kn, 2.5 * kt))
+
+
+class Dem(Section):
+    timestep: Optional[float] = Q("s", None, gt=0)
+    timestep_fraction: float = Field(0.2, gt=0, le=1.0)
+    damping: float = Field(0.3, ge=0, le=1.0, description="normal contact damping, fraction of critical")
+    viscous_damping: float = Field(0.0, ge=0, le=1e6, description="global damping rate c (1/s): F = -m c v")
+    gravity: float = Q("m/s^2", 9.81, ge=0, le=1e4)
+    settle_tolerance: float = Field(1e-2, gt=0, lt=1)
+    max_settle_time: float = Q("s", 0.1, gt=0, le=100)
+    check_every: int = Field(2000, ge=10, le=10_000_000)
+    seed: int = Field(15485863, ge=10001, le=2**31 - 1)
+
+
+class Load(Section):
+    stroke: float = Q("m", 0.0, ge=0)
+    increments: int = Field(1, ge=1, le=100000)
+    piston_speed: float = Q("m/s", 0.05, gt=0, le=100)
+    relax_time: float = Q("s", 0.01, gt=0, le=100)
+
+
+class Accelerator(Section):
+    mode: Literal["off", "eq3.2", "eq3.1"] = "off"
+    tolerance: float = Field(1e-4, gt=0, lt=1)
+
+
+class Output(Section):
+    profile_bins: int = Field(20, ge=1, le=10000)
+
+
+class Case(BaseModel):
+    class Config:
+        extra = "forbid"
+
+    scene: Literal["settle", "compress"]
+    tube: Tube
+    particles: Particles
+    dem: Dem = Dem()
+    load: Load = Load()
+    accelerator: Accelerator = Accelerator()
+    output: Output = Output()
+
+    @root_validator(skip_on_failure=True)
+    def _consistency(cls, v):
+        tube, p, dem, load = v["tube"], v["particles"], v["dem"], v["load"]
+        bore = 2 * tube.bore_radius
+        if p.diameter >= bore / 2:
+            raise ValueError(f"particles.diameter = {p.diameter * 1e3:g} mm: must be less than half the "
+                             f"tube bore ({bore * 1e3:g} mm) for a packing")
+        dt_c = p.critical_timestep()
+        if dem.timestep is not None and dem.timestep > dt_c:
+            raise ValueError(f"dem.timestep = {dem.timestep:g} s: above the critical step "
+                             f"{dt_c:.3g} s = sqrt(m / max(kn, 2.5 kt)); allowed 0 < timestep <= {dt_c:.3g} s")
+        if v["scene"] == "compress" and load.stroke <= 0:
+            raise ValueError("load.stroke = 0: the compress scene needs a stroke > 0")
+        if load.stroke >= 0.5 * tube.straight_length:
+            raise ValueError(f"load.stroke = {load.stroke * 1e3:g} mm: must be less than half the "
+                             f"straight_length ({tube.straight_length * 500:g} mm)")
+        if v["accelerator"].mode != "off":
+            raise ValueError(f"accelerator.mode = \"{v['accelerator'].mode}\": not available yet; allowed: \"off\"")
+        if tube.bend_angle > 0:
+            raise ValueError(f"tube.bend_angle > 0: the {v['scene']} scene needs a straight tube (bend_angle = 0)")
+        return v
+
+    @property
+    def timestep(self) -> float:
+        if self.dem.timestep is not None:
+            return self.dem.timestep
+        return self.dem.timestep_fraction * self.particles.critical_timestep()
+
+    @property
+    def particle_count(self) -> int:
+        if self.particles.count is not None:
+            return self.particles.count
+        volume = math.pi * self.tube.bore_radius ** 2 * self.tube.straight_length
+        return max(1, round(self.particles.fill_fraction * volume / (math.pi * self.particles.diameter ** 3 / 6)))
+
+
+def _field_unit(loc: list[str]) -> str | None:
+    model = Case
+    for key in loc:
+        field = getattr(model, "__fields__", {}).get(key)
+        if field is None:
+            return None
+        if isinstance(field.type_, type) and issubclass(field.type_, BaseModel):
+            model = field.type_
+        else:
+            return field.field_info.extra.get("unit")
+    return None
+
+
+def _describe(error: dict, raw: dict) -> str:
+    """One line per problem: the field, the value as written, what is allowed."""
+    loc = [str(x) for x in error["loc"] if x != "__root__"]
+    where = ".".join(loc) if loc else "case"
+    value = raw
+    for key in loc:
+        value = value.get(key) if isinstance(value, dict) else None
+    kind, msg = error["type"], error["msg"]
+    if kind == "value_error.extra":
+        return f"{where}: unknown key (not part of the case format)"
+    if kind == "value_error.missing":
+        return f"{where}: required field is missing"
+    unit = _field_unit(loc)
+    if kind.startswith("value_error.number.") and unit:
+        msg += f" (in {unit}, SI)"
+    if loc and value is not None and not isinstance(value, dict):
+        return f"{where} = {value!r}: {msg}"
+    return f"{where}: {msg}"
+
+
+def parse_case(data: dict) -> Case:
+    try:
+        return Case.parse_obj(data)
+    except pydantic.ValidationError as e:
+        raise CaseError([_describe(err, data) for err in e.errors()]) from None
+
+
+def load_case(path: str | Path) -> Case:
+    """Read and validate a case file; raises :class:`CaseError` with every problem."""
+    path = Path(path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except FileNotFoundError:
+        raise CaseError([f"{path}: no such case file"]) from None
+    except tomllib.TOMLDecodeError as e:
+        raise CaseError([f"{path}: not valid TOML: {e}"]) from None
+    return parse_case(data)

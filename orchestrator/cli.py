@@ -1,0 +1,104 @@
+"""Command line: ``python3 -m orchestrator {validate,run,dem-script} ...``.
+
+Exit codes: 0 ok, 1 runtime failure, 2 bad input.
+"""
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+from orchestrator.case import CaseError, load_case
+from orchestrator.supervisor import (EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, WORKER_BUG, SolverError,
+                                     mpi_rank, run_worker)
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="python3 -m orchestrator",
+                                 description="Granular-media push-bending: LIGGGHTS DEM (+ dolfinx FEM).")
+    sub = ap.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
+    v = sub.add_parser("validate", help="check a case file; exit 0, or 2 with the problems",
+                       description="Check a case file. Exit 0 if it can run, 2 with one line per problem.")
+    v.add_argument("case", type=Path, help="case file (TOML), e.g. cases/compress.toml")
+    r = sub.add_parser("run", help="run a case and write DIR/summary.json",
+                       description="Validate and run a case. Writes summary.json, history.h5, plots "
+                                   "and the LIGGGHTS log into the output folder.")
+    r.add_argument("case", type=Path, help="case file (TOML)")
+    r.add_argument("--out", type=Path, default=None, help="output folder (default runs/<case name>)")
+    d = sub.add_parser("dem-script", help="run a plain LIGGGHTS input deck through the binding",
+                       description="Run an ordinary LIGGGHTS input file in-process through libliggghts, "
+                                   "with the same screen and log output as the liggghts binary.")
+    d.add_argument("deck", type=Path, help="LIGGGHTS input file")
+    d.add_argument("--log", type=Path, default=Path("log.liggghts"), help="log file (default log.liggghts)")
+    return ap
+
+
+def _report(text: str):
+    if mpi_rank() == 0:
+        print(text, file=sys.stderr, flush=True)
+
+
+def _validate(case: Path) -> int:
+    try:
+        load_case(case)
+    except CaseError as e:
+        _report("\n".join(f"{case}: {m}" for m in e.messages))
+        return EXIT_BAD_INPUT
+    return EXIT_OK
+
+
+def _failed(out: Path, reason: str):
+    """Mark the run failed in summary.json, keeping whatever the run already wrote."""
+    from orchestrator.output import write_json
+    import json
+
+    summary = {}
+    path = out / "summary.json"
+    if path.is_file():
+        try:
+            summary = json.loads(path.read_text())
+        except ValueError:
+            summary = {}
+    summary.update({"status": "failed", "reason": reason})
+    write_json(path, summary)
+
+
+def _supervise(args: list[str], logs: list[Path], out: Path | None) -> int:
+    try:
+        code = run_worker(args, logs)
+    except SolverError as e:
+        _report(f"error: LIGGGHTS stopped the run: {e.text}")
+        if out is not None and mpi_rank() == 0:
+            _failed(out, f"LIGGGHTS: {e.text}")
+        return EXIT_FAILED
+    if code == WORKER_BUG:
+        _report("error: internal error in the orchestrator (traceback above)")
+    return {EXIT_OK: EXIT_OK, EXIT_BAD_INPUT: EXIT_BAD_INPUT}.get(code, EXIT_FAILED)
+
+
+def main(argv=None) -> int:
+    a = _parser().parse_args(argv)
+    if a.cmd == "validate":
+        code = _validate(a.case)
+        if code == EXIT_OK:
+            print(f"{a.case}: ok")
+        return code
+    if a.cmd == "run":
+        code = _validate(a.case)
+        if code != EXIT_OK:
+            return code
+        out = a.out or Path("runs") / a.case.stem
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+            if not os.access(out, os.W_OK):
+                raise PermissionError(out)
+        except OSError as e:
+            _report(f"--out {out}: cannot write there ({e.strerror or 'not writable'})")
+            return EXIT_BAD_INPUT
+        return _supervise(["run", str(a.case), "--out", str(out)],
+                          [out / "liggghts.screen", out / "liggghts.log"], out)
+    if not a.deck.is_file():
+        _report(f"{a.deck}: no such LIGGGHTS input file")
+        return EXIT_BAD_INPUT
+    return _supervise(["dem-script", str(a.deck), "--log", str(a.log)], [a.log], None)

@@ -1,0 +1,237 @@
+"""DEM-only scenes in a rigid straight tube: ``settle`` and ``compress``.
+
+Lifecycle, as in every scene: :meth:`initialise` (meshes, LIGGGHTS, filling),
+:meth:`solve_increments` (the piston strokes), :meth:`finalise` (summary and plots).
+Units: SI. The tube axis is x, gravity acts along -x, the bottom cap is at x = 0 and
+the piston starts at x = straight_length.
+"""
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+from mpi4py import MPI
+
+from adapters.dem import Dem, WallContacts, unbalanced_ratio
+from adapters.liggghts import Liggghts
+from meshes.tube import Centreline, disc, tube_wall
+from orchestrator.case import Case
+from orchestrator.output import History, write_json
+
+INSERT_FRACTION = 0.3    # volume fraction at which insert/pack places the shrunk balls
+GROW_STAGES = 40         # diameter growth in this many equal steps
+GROW_STEPS = 60          # LIGGGHTS steps per growth stage
+
+
+def model_block(case: Case) -> dict:
+    """Which physics this scene models, derived from the case."""
+    p = case.particles
+    frictional = p.friction > 0 or p.wall_friction > 0
+    kn, kt = p.stiffness()
+    return {
+        "dem": "LIGGGHTS, linear spring-dashpot (hooke/stiffness), normal force never attractive",
+        "kn_N_per_m": kn, "kt_N_per_m": kt if frictional else None,
+        "tangential_springs": "history, Coulomb limit" if frictional else "none (frictionless)",
+        "rotations": frictional,
+        "gravity": case.dem.gravity > 0,
+        "walls": "rigid meshes (tube bore, bottom cap, piston)",
+        "fem": "none (rigid tube)",
+        "plasticity": "none",
+        "accelerator": case.accelerator.mode,
+        "timestep_s": case.timestep,
+        "critical_timestep_s": p.critical_timestep(),
+    }
+
+
+class DemScene:
+    """A rigid straight tube filled with balls, optionally compressed by a piston."""
+
+    def __init__(self, case: Case, case_path: Path, out: Path, comm: MPI.Comm = MPI.COMM_WORLD):
+        self.case, self.case_path, self.out, self.comm = case, case_path, Path(out), comm
+        self.root = comm.rank == 0
+        self.t0 = time.perf_counter()
+        self.history = History(self.out / "history.h5") if self.root else None
+        self.increments_done = 0
+        self.ratio = float("nan")
+
+    def say(self, text: str):
+        if self.root:
+            print(text, flush=True)
+
+    # --- initialise --------------------------------------------------------------
+
+    def initialise(self):
+        case, tube, p = self.case, self.case.tube, self.case.particles
+        self.out.mkdir(parents=True, exist_ok=True)
+        walls = self.write_walls()
+        lmp = Liggghts(self.comm, log=self.out / "liggghts.log", screen=self.out / "liggghts.screen")
+        self.dem = Dem(lmp, wall_model="model hooke/stiffness tangential history",
+                       wall_keywords="limitForce on", workdir=self.out)
+        kn, kt = p.stiffness()
+        if not (p.friction > 0 or p.wall_friction > 0):
+            kt = kn
+        zeta = case.dem.damping
+        margin = 2 * p.diameter
+        ri = tube.bore_radius
+        self.dem.run_template(
+            "setup.in", processors="* * *",
+            xlo=-margin, xhi=tube.straight_length + margin, ylo=-ri - margin, yhi=ri + margin,
+            zlo=-ri - margin, zhi=ri + margin, skin=0.2 * p.diameter, kn=kn, kt=kt,
+            gamman=2 * zeta * math.sqrt(2 * kn / p.mass), gamman_wall=2 * zeta * math.sqrt(kn / p.mass),
+            mu=p.friction, mu_wall=p.wall_friction, timestep=case.timestep, gravity=case.dem.gravity,
+            thermo=case.dem.check_every)
+        if case.dem.viscous_damping > 0:
+            self.dem.lmp.command(f"fix viscous all viscous {case.dem.viscous_damping * p.mass}")
+        self.dem.define_pair_computes()
+        self.dem.set_walls(walls)
+        self.fill()
+        self.settle("settle")
+
+    def write_walls(self) -> dict[str, Path]:
+        """Tube bore, bottom cap and piston as STL files in the run folder."""
+        tube = self.case.tube
+        n = tube.wall_segments
+        ri, length = tube.bore_radius, tube.straight_length
+        meshes = {"tube": tube_wall(ri, Centreline(length), n),
+                  "bottom": disc(ri, [0, 0, 0], [1, 0, 0], n),
+                  "piston": disc(ri, [length, 0, 0], [-1, 0, 0], n)}
+        paths = {k: self.out / f"wall_{k}.stl" for k in meshes}
+        if self.root:
+            for k, m in meshes.items():
+                m.write_stl(paths[k])
+        self.comm.Barrier()
+        return paths
+
+    def fill(self):
+        """Insert the balls shrunk to a loose packing, then grow them to full size."""
+        case, tube, p = self.case, self.case.tube, self.case.particles
+        n = case.particle_count
+        r = p.diameter / 2
+        ri, length = tube.bore_radius, tube.straight_length
+        r_ins = r
+        for _ in range(3):
+            lo, hi, rad = 1.01 * r_ins, length - 1.01 * r_ins, ri - 1.01 * r_ins
+            r_ins = min(r, (INSERT_FRACTION * math.pi * rad ** 2 * (hi - lo) / n * 3 / (4 * math.pi)) ** (1 / 3))
+        self.say(f"fill: inserting {n} balls of diameter {2 * r_ins * 1e3:.3f} mm, "
+                 f"growing to {p.diameter * 1e3:.3f} mm")
+        self.dem.run_template("fill.in", fill_radius=ri - 1.01 * r_ins, fill_lo=1.01 * r_ins,
+                              fill_hi=length - 1.01 * r_ins, seed=case.dem.seed, density=p.density,
+                              insert_radius=r_ins, count=n, insert_fraction=INSERT_FRACTION)
+        inserted = self.dem.lmp.natoms
+        if inserted != n:
+            raise SceneError(f"particles: only {inserted} of {n} balls could be inserted into the bore; "
+                             "lower particles.fill_fraction or particles.count")
+        for k in range(1, GROW_STAGES + 1):
+            d = 2 * (r_ins + (r - r_ins) * k / GROW_STAGES)
+            self.dem.lmp.command(f"set group all diameter {d!r} density {p.density!r}")
+            self.dem.run(GROW_STEPS)
+
+    def measure(self) -> dict:
+        """Contacts, wall forces and the unbalanced ratio of the present state."""
+        pairs = self.dem.pair_contacts()
+        walls = self.dem.wall_contacts()
+        net = self.dem.net_forces()
+        self.ratio = unbalanced_ratio(net, [pairs.force, walls.force])
+        return {"pairs": pairs, "walls": walls, "ratio": self.ratio}
+
+    def settle(self, label: str, min_time: float = 0.0, max_time: float | None = None) -> dict:
+        """Run until the unbalanced ratio is below ``dem.settle_tolerance`` (after ``min_time``)."""
+        case = self.case
+        max_time = case.dem.max_settle_time if max_time is None else max_time
+        steps = case.dem.check_every
+        t = 0.0
+        while True:
+            self.dem.run(steps)
+            t += steps * case.timestep
+            state = self.measure()
+            ke = self.dem.lmp.compute_scalar("ke")
+            self.say(f"{label}: t = {t * 1e3:8.3f} ms  unbalanced ratio = {state['ratio']:.3e}  "
+                     f"KE = {ke:.3e} J  contacts = {len(state['pairs'])} + {len(state['walls'])} wall")
+            if not math.isfinite(state["ratio"]):
+                raise SceneError(f"{label}: the unbalanced ratio is {state['ratio']} (no contact forces)")
+            if t >= min_time and state["ratio"] < case.dem.settle_tolerance:
+                state["converged"] = True
+                return state
+            if t >= max_time:
+                self.say(f"{label}: max time {max_time * 1e3:g} ms reached above tolerance "
+                         f"{case.dem.settle_tolerance:g}")
+                state["converged"] = False
+                return state
+
+    # --- increments --------------------------------------------------------------
+
+    def solve_increments(self):
+        case = self.case
+        if case.scene != "compress":
+            return
+        load = case.load
+        step = load.stroke / load.increments
+        for k in range(1, load.increments + 1):
+            moves = max(1, round(step / (load.piston_speed * case.timestep)))
+            speed = step / (moves * case.timestep)
+            self.dem.lmp.command(f"fix piston all move/mesh mesh wall_piston linear {-speed!r} 0 0")
+            self.dem.run(moves)
+            self.dem.lmp.command("unfix piston")
+            state = self.settle(f"increment {k}/{load.increments}", min_time=load.relax_time,
+                                max_time=max(load.relax_time, case.dem.max_settle_time))
+            self.record(k * step, state)
+            self.increments_done = k
+
+    def record(self, stroke: float, state: dict):
+        walls: WallContacts = state["walls"]
+        tube = self.case.tube
+        bins = self.case.output.profile_bins
+        edges = np.linspace(0.0, tube.straight_length, bins + 1)
+        on_tube = walls.mesh == self.dem.wall_index("tube")
+        point, force_on_wall = walls.point[on_tube], -walls.force[on_tube]
+        radial = point[:, 1:] / np.linalg.norm(point[:, 1:], axis=1, keepdims=True)
+        fr = np.einsum("ij,ij->i", force_on_wall[:, 1:], radial)
+        sums = np.histogram(point[:, 0], edges, weights=fr)[0]
+        pressure = sums / (2 * math.pi * tube.bore_radius * np.diff(edges))
+        piston = self.dem.wall_force("piston", walls)
+        bottom = self.dem.wall_force("bottom", walls)
+        row = {"stroke": stroke, "piston_force": piston[0], "bottom_force": -bottom[0],
+               "wall_axial_force": force_on_wall[:, 0].sum(), "unbalanced_ratio": state["ratio"],
+               "pair_contacts": len(state["pairs"]), "wall_contacts": len(walls),
+               "wall_pressure": pressure, "converged": state["converged"]}
+        self.say(f"  stroke {stroke * 1e3:.4f} mm: piston force {piston[0]:.4g} N, "
+                 f"bottom force {-bottom[0]:.4g} N, wall mean pressure {pressure.mean():.4g} Pa")
+        if self.root:
+            self.history.append(row, bin_centres=0.5 * (edges[1:] + edges[:-1]))
+
+    # --- finalise ----------------------------------------------------------------
+
+    def summary(self, status: str = "ok", reason: str | None = None) -> dict:
+        pairs, walls = self.dem.contact_counts()
+        return {
+            "status": status, "reason": reason,
+            "case": str(self.case_path), "scene": self.case.scene,
+            "accelerator": self.case.accelerator.mode,
+            "particles": self.dem.lmp.natoms,
+            "contacts": {"pair": pairs, "wall": walls, "total": pairs + walls},
+            "increments_done": self.increments_done,
+            "wall_time_s": time.perf_counter() - self.t0,
+            "dem_time_s": self.dem.run_time,
+            "final_unbalanced_ratio": self.ratio,
+            "unbalanced_ratio_definition": "mean over particles of |net force| / mean |contact force| "
+                                           "(pair and wall contacts), as YADE's unbalancedForce",
+            "mpi_ranks": self.comm.size,
+            "model": model_block(self.case),
+        }
+
+    def finalise(self):
+        summary = self.summary()
+        if self.root:
+            if self.case.scene == "compress":
+                from orchestrator.plots import plot_compress
+                plot_compress(self.out / "history.h5", self.out / "compress.png")
+            write_json(self.out / "summary.json", summary)
+            self.say(f"wrote {self.out / 'summary.json'}")
+        self.dem.lmp.close()
+        return summary
+
+
+class SceneError(RuntimeError):
+    """A scene that cannot go on, with a message for the user."""
