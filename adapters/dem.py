@@ -23,7 +23,9 @@ import numpy as np
 
 from adapters.liggghts import Liggghts
 
-TEMPLATES = Path(__file__).resolve().parent.parent / "ligghts_inputs"
+# ORCHESTRATOR_TEMPLATES points at another template folder (tests inject faults this way).
+TEMPLATES = Path(os.environ.get("ORCHESTRATOR_TEMPLATES",
+                                Path(__file__).resolve().parent.parent / "ligghts_inputs"))
 
 # Column layout of the local computes for the keywords requested below; the order is
 # fixed by LIGGGHTS (pos, vel, id, force, force_normal, force_tangential, ..., delta).
@@ -148,10 +150,15 @@ class Dem:
                  for k, p in self.walls.items()]
         lines.append(f"fix walls all wall/gran {self.wall_model} mesh n_meshes {len(self.walls)} "
                      f"meshes {' '.join('wall_' + k for k in self.walls)} {self.wall_keywords}")
-        lines.append(f"compute {self.WALL} all wall/gran/local {WALL_KEYWORDS}")
-        lines.append(f"compute {self.WALL}_s all reduce sum c_{self.WALL}[9]")
-        lines.append(f"compute {self.WALL}_a all reduce ave c_{self.WALL}[9]")
         self.lmp.commands("\n".join(lines))
+        # LIGGGHTS refuses a wall/gran/local compute defined after step 0, so the step
+        # counter is set to 0 for the definition and restored after it.
+        step = int(self.lmp.variable("step"))
+        self.lmp.commands(f"reset_timestep 0\n"
+                          f"compute {self.WALL} all wall/gran/local {WALL_KEYWORDS}\n"
+                          f"compute {self.WALL}_s all reduce sum c_{self.WALL}[9]\n"
+                          f"compute {self.WALL}_a all reduce ave c_{self.WALL}[9]\n"
+                          f"reset_timestep {step}")
         self.moving = moving
 
     def _drop_walls(self):

@@ -27,7 +27,7 @@ GLOBAL, PERATOM, LOCAL = 0, 1, 2
 SCALAR, VECTOR, ARRAY = 0, 1, 2
 
 _ATOM_COLUMNS = {"x": 3, "v": 3, "f": 3, "omega": 3, "torque": 3, "radius": 1, "rmass": 1}
-_ATOM_INT = {"id": "tag", "type": "type", "mask": "mask"}
+_ATOM_INT = {"id": "id", "type": "type", "mask": "mask"}
 
 
 def _load():

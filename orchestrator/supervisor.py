@@ -20,6 +20,7 @@ from pathlib import Path
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 WORKER_REPORTED, WORKER_BUG = 3, 4
+ROOT = Path(__file__).resolve().parent.parent
 ERROR_LINE = re.compile(r"^ERROR( on proc \d+)?:.*$", re.M)
 
 
@@ -59,7 +60,9 @@ def run_worker(args: list[str], logs: list[Path]) -> int:
 
     Returns the worker's code for 0, 2, 3 and 4; raises :class:`SolverError` otherwise.
     """
-    proc = subprocess.Popen([sys.executable, "-m", "orchestrator.worker", *args],
+    env = dict(os.environ)
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT)] + [p for p in [env.get("PYTHONPATH")] if p])
+    proc = subprocess.Popen([sys.executable, "-m", "orchestrator.worker", *args], env=env,
                             stdout=subprocess.PIPE, text=True, errors="replace", bufsize=1)
     seen: list[str] = []
     for line in proc.stdout:
