@@ -19,8 +19,9 @@ from adapters.liggghts import Liggghts
 from meshes.tube import Centreline, disc, tube_wall
 from orchestrator.case import Case
 from orchestrator.output import History, write_json
+from orchestrator.packing import random_cylinder_packing
 
-INSERT_FRACTION = 0.3    # volume fraction at which insert/pack places the shrunk balls
+INSERT_FRACTION = 0.3    # volume fraction at which the shrunk balls are placed
 GROW_STAGES = 40         # diameter growth in this many equal steps
 GROW_STEPS = 60          # LIGGGHTS steps per growth stage
 
@@ -105,24 +106,24 @@ class DemScene:
         return paths
 
     def fill(self):
-        """Insert the balls shrunk to a loose packing, then grow them to full size."""
+        """Place the balls shrunk to a loose packing, then grow them to full size in LIGGGHTS."""
         case, tube, p = self.case, self.case.tube, self.case.particles
         n = case.particle_count
         r = p.diameter / 2
         ri, length = tube.bore_radius, tube.straight_length
-        r_ins = r
-        for _ in range(3):
-            lo, hi, rad = 1.01 * r_ins, length - 1.01 * r_ins, ri - 1.01 * r_ins
-            r_ins = min(r, (INSERT_FRACTION * math.pi * rad ** 2 * (hi - lo) / n * 3 / (4 * math.pi)) ** (1 / 3))
+        r_ins = min(r, (INSERT_FRACTION * ri ** 2 * length / n * 3 / 4) ** (1 / 3))
         self.say(f"fill: inserting {n} balls of diameter {2 * r_ins * 1e3:.3f} mm, "
                  f"growing to {p.diameter * 1e3:.3f} mm")
-        self.dem.run_template("fill.in", fill_radius=ri - 1.01 * r_ins, fill_lo=1.01 * r_ins,
-                              fill_hi=length - 1.01 * r_ins, seed=case.dem.seed, density=p.density,
-                              insert_radius=r_ins, count=n, insert_fraction=INSERT_FRACTION)
+        try:
+            x = random_cylinder_packing(n, r_ins, ri, 0.0, length, case.dem.seed)
+        except ValueError as e:
+            raise SceneError(f"particles: {e} in the bore; lower particles.fill_fraction or "
+                             "particles.count") from None
+        self.dem.lmp.commands("\n".join(f"create_atoms 1 single {p[0]!r} {p[1]!r} {p[2]!r} units box"
+                                        for p in x))
         inserted = self.dem.lmp.natoms
         if inserted != n:
-            raise SceneError(f"particles: only {inserted} of {n} balls could be inserted into the bore; "
-                             "lower particles.fill_fraction or particles.count")
+            raise SceneError(f"particles: LIGGGHTS created {inserted} of {n} balls")
         for k in range(1, GROW_STAGES + 1):
             d = 2 * (r_ins + (r - r_ins) * k / GROW_STAGES)
             self.dem.lmp.command(f"set group all diameter {d!r} density {p.density!r}")
@@ -168,12 +169,17 @@ class DemScene:
             return
         load = case.load
         step = load.stroke / load.increments
+        # One move/mesh fix for the whole stroke, its velocity a variable: set to the
+        # piston speed while moving and to 0 while relaxing (a removed move/mesh fix
+        # would leave the wall's velocity behind).
+        lmp = self.dem.lmp
+        lmp.commands("variable piston_vx equal 0\nvariable zero equal 0\n"
+                     "fix piston all move/mesh mesh wall_piston linear/variable v_piston_vx v_zero v_zero")
         for k in range(1, load.increments + 1):
             moves = max(1, round(step / (load.piston_speed * case.timestep)))
-            speed = step / (moves * case.timestep)
-            self.dem.lmp.command(f"fix piston all move/mesh mesh wall_piston linear {-speed!r} 0 0")
+            lmp.command(f"variable piston_vx equal {-step / (moves * case.timestep)!r}")
             self.dem.run(moves)
-            self.dem.lmp.command("unfix piston")
+            lmp.command("variable piston_vx equal 0")
             state = self.settle(f"increment {k}/{load.increments}", min_time=load.relax_time,
                                 max_time=max(load.relax_time, case.dem.max_settle_time))
             self.record(k * step, state)
@@ -183,7 +189,7 @@ class DemScene:
         walls: WallContacts = state["walls"]
         tube = self.case.tube
         bins = self.case.output.profile_bins
-        edges = np.linspace(0.0, tube.straight_length, bins + 1)
+        edges = np.linspace(0.0, tube.straight_length - stroke, bins + 1)
         on_tube = walls.mesh == self.dem.wall_index("tube")
         point, force_on_wall = walls.point[on_tube], -walls.force[on_tube]
         radial = point[:, 1:] / np.linalg.norm(point[:, 1:], axis=1, keepdims=True)
@@ -204,16 +210,17 @@ class DemScene:
     # --- finalise ----------------------------------------------------------------
 
     def summary(self, status: str = "ok", reason: str | None = None) -> dict:
-        pairs, walls = self.dem.contact_counts()
+        dem = getattr(self, "dem", None)
+        pairs, walls = dem.contact_counts() if dem is not None else (0, 0)
         return {
             "status": status, "reason": reason,
             "case": str(self.case_path), "scene": self.case.scene,
             "accelerator": self.case.accelerator.mode,
-            "particles": self.dem.lmp.natoms,
+            "particles": dem.lmp.natoms if dem is not None else 0,
             "contacts": {"pair": pairs, "wall": walls, "total": pairs + walls},
             "increments_done": self.increments_done,
             "wall_time_s": time.perf_counter() - self.t0,
-            "dem_time_s": self.dem.run_time,
+            "dem_time_s": dem.run_time if dem is not None else 0.0,
             "final_unbalanced_ratio": self.ratio,
             "unbalanced_ratio_definition": "mean over particles of |net force| / mean |contact force| "
                                            "(pair and wall contacts), as YADE's unbalancedForce",

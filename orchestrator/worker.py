@@ -21,9 +21,10 @@ def run_case(case_path: Path, out: Path) -> int:
         scene.solve_increments()
         scene.finalise()
     except SceneError as e:
+        summary = scene.summary("failed", str(e))  # collective: every rank takes part
         if scene.root:
             print(f"error: {e}", file=sys.stderr)
-            write_json(out / "summary.json", scene.summary("failed", str(e)))
+            write_json(out / "summary.json", summary)
         return WORKER_REPORTED
     return 0
 

@@ -22,10 +22,17 @@ def test_pair_contacts_match_kdtree(small_scene):
     # the reported positions and normals are those of the particles
     assert np.array_equal(pairs.xi, x[pairs.i - 1]) and np.array_equal(pairs.xj, x[pairs.j - 1])
     assert np.allclose(np.linalg.norm(pairs.normal, axis=1), 1.0)
-    # linear spring: |normal force| = kn * overlap
-    kn = small_scene.case.particles.kn
-    fn = np.linalg.norm(pairs.force_normal, axis=1)
-    assert np.allclose(fn, kn * pairs.overlap, rtol=0.05, atol=1e-3 * fn.max())
+
+    # at rest (no dashpot force) the normal force is the linear spring's: kn * overlap
+    v, omega = dem.velocities(), dem.lmp.gather("omega", 3)
+    dem.set_velocities(0 * v)
+    dem.lmp.scatter("omega", 0 * omega)
+    dem.refresh()
+    at_rest = dem.pair_contacts()
+    fn = np.linalg.norm(at_rest.force_normal, axis=1)
+    assert np.allclose(fn, small_scene.case.particles.kn * at_rest.overlap, rtol=1e-9)
+    dem.set_velocities(v)
+    dem.lmp.scatter("omega", omega)
 
 
 def assert_wall_contacts_match(dem, mesh, name):
@@ -97,3 +104,19 @@ def test_mesh_swap_keeps_particles(small_scene, tmp_path):
     dem.swap_mesh("tube", small_scene.out / "wall_tube.stl")
     assert np.array_equal(dem.positions(), x0)
     assert_wall_contacts_match(dem, bore(small_scene), "tube")
+
+
+def test_net_force_is_the_sum_of_contact_forces_and_gravity(small_scene):
+    """LIGGGHTS' per-particle force equals the contact lists summed per particle plus weight."""
+    dem = small_scene.dem
+    dem.refresh()
+    f = dem.net_forces()
+    pairs, walls = dem.pair_contacts(), dem.wall_contacts()
+    n = len(f)
+    total = np.zeros((n, 3))
+    np.add.at(total, pairs.i - 1, pairs.force)
+    np.add.at(total, pairs.j - 1, -pairs.force)
+    np.add.at(total, walls.particle - 1, walls.force)
+    total[:, 0] -= small_scene.case.particles.mass * small_scene.case.dem.gravity
+    scale = np.linalg.norm(pairs.force, axis=1).mean()
+    assert np.abs(total - f).max() < 1e-9 * scale

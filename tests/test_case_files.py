@@ -1,0 +1,116 @@
+"""Case files: the shipped cases validate; each bad case exits 2 naming the field."""
+from __future__ import annotations
+
+import copy
+import tomllib
+
+import pytest
+
+from orchestrator.case import load_case, quantity
+from tests.conftest import ROOT, cli, write_case
+
+BASE = tomllib.loads((ROOT / "cases" / "compress.toml").read_text())
+
+
+def edit(section, key, value):
+    def apply(d):
+        if section is None:
+            d[key] = value
+        elif value is None:
+            del d[section][key]
+        else:
+            d.setdefault(section, {})[key] = value
+    return apply
+
+
+def both_fill_and_count(d):
+    d["particles"]["count"] = 100
+
+
+def no_stiffness(d):
+    del d["particles"]["kn"], d["particles"]["kt"]
+
+
+BAD = {
+    "negative diameter": (edit("particles", "diameter", "-1.58 mm"), "particles.diameter"),
+    "particle larger than bore": (edit("particles", "diameter", "20 mm"), "particles.diameter"),
+    "missing unit": (edit("tube", "outer_diameter", "30"), "tube.outer_diameter"),
+    "number without unit": (edit("tube", "straight_length", 12), "tube.straight_length"),
+    "timestep above critical": (edit("dem", "timestep", "1e-3 s"), "dem.timestep"),
+    "unknown key": (edit("tube", "colour", "red"), "tube.colour"),
+    "unknown section": (edit(None, "solver", {"x": 1}), "solver"),
+    "wall thickness 0": (edit("tube", "wall_thickness", "0 mm"), "tube.wall_thickness"),
+    "wall thickness above radius": (edit("tube", "wall_thickness", "20 mm"), "wall_thickness"),
+    "negative friction": (edit("particles", "friction", -0.1), "particles.friction"),
+    "bend angle above 180": (edit("tube", "bend_angle", "200 deg"), "tube.bend_angle"),
+    "density with wrong unit": (edit("particles", "density", "7300 kg"), "particles.density"),
+    "kn with wrong unit": (edit("particles", "kn", "2e5 N"), "particles.kn"),
+    "unreadable quantity": (edit("tube", "outer_diameter", "thirty mm"), "tube.outer_diameter"),
+    "missing diameter": (edit("particles", "diameter", None), "particles.diameter"),
+    "unknown scene": (edit(None, "scene", "fly"), "scene"),
+    "unknown accelerator mode": (edit("accelerator", "mode", "fast"), "accelerator.mode"),
+    "fill fraction and count": (both_fill_and_count, "fill_fraction"),
+    "fill fraction too high": (edit("particles", "fill_fraction", 0.8), "particles.fill_fraction"),
+    "no stiffness": (no_stiffness, "kn"),
+    "stroke longer than half the tube": (edit("load", "stroke", "10 mm"), "load.stroke"),
+    "zero increments": (edit("load", "increments", 0), "load.increments"),
+    "friction not a number": (edit("particles", "wall_friction", "high"), "particles.wall_friction"),
+    "too few wall segments": (edit("tube", "wall_segments", 3), "tube.wall_segments"),
+}
+
+
+@pytest.mark.parametrize("name", BAD)
+def test_bad_case_exits_2_naming_the_field(name, tmp_path):
+    change, field = BAD[name]
+    data = copy.deepcopy(BASE)
+    change(data)
+    path = write_case(tmp_path / "bad.toml", data)
+    r = cli("validate", path)
+    assert r.returncode == 2, r.stdout + r.stderr
+    assert field in r.stderr
+    assert "Traceback" not in r.stderr
+
+
+def test_run_refuses_bad_case_before_any_solver(tmp_path):
+    data = copy.deepcopy(BASE)
+    data["particles"]["diameter"] = "-1 mm"
+    path = write_case(tmp_path / "bad.toml", data)
+    out = tmp_path / "out"
+    r = cli("run", path, "--out", out)
+    assert r.returncode == 2 and "particles.diameter" in r.stderr
+    assert not out.exists()
+
+
+def test_not_toml_and_missing_file(tmp_path):
+    (tmp_path / "x.toml").write_text("scene = [unclosed\n")
+    r = cli("validate", tmp_path / "x.toml")
+    assert r.returncode == 2 and "not valid TOML" in r.stderr
+    r = cli("validate", tmp_path / "nothing.toml")
+    assert r.returncode == 2 and "no such case file" in r.stderr
+
+
+@pytest.mark.parametrize("case", sorted((ROOT / "cases").glob("*.toml")), ids=lambda p: p.stem)
+def test_shipped_cases_validate(case):
+    r = cli("validate", case)
+    assert r.returncode == 0, r.stderr
+
+
+def test_units_convert_to_si():
+    assert quantity("30 mm", "m") == pytest.approx(0.03)
+    assert quantity("193 GPa", "Pa") == pytest.approx(193e9)
+    assert quantity("7.8 g/cm^3", "kg/m^3") == pytest.approx(7800)
+    assert quantity("90 deg", "rad") == pytest.approx(1.5707963267948966)
+
+
+def test_case_derived_values():
+    case = load_case(ROOT / "cases" / "settle.toml")
+    p = case.particles
+    assert case.timestep == pytest.approx(0.2 * (p.mass / max(p.kn, 2.5 * p.kt)) ** 0.5)
+    assert case.particle_count == round(0.55 * 3.141592653589793 * 0.0147 ** 2 * 0.012
+                                        / (3.141592653589793 * 0.00158 ** 3 / 6))
+
+
+@pytest.mark.parametrize("flag", ["validate", "run", "dem-script"])
+def test_help_on_every_subcommand(flag):
+    r = cli(flag, "--help")
+    assert r.returncode == 0 and "usage:" in r.stdout

@@ -1,0 +1,73 @@
+"""Whole runs through the command line: summary, solver errors, MPI."""
+from __future__ import annotations
+
+import copy
+import json
+import os
+import shutil
+import subprocess
+
+import pytest
+
+from tests.conftest import PYTHON, ROOT, SMALL_CASE, cli, write_case
+
+
+@pytest.fixture(scope="module")
+def serial_settle(tmp_path_factory):
+    d = tmp_path_factory.mktemp("settle")
+    case = write_case(d / "small.toml", SMALL_CASE)
+    r = cli("run", case, "--out", d / "out")
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    return case, json.loads((d / "out" / "summary.json").read_text()), r
+
+
+def test_summary_has_the_promised_fields(serial_settle):
+    _, s, r = serial_settle
+    for key in ("case", "accelerator", "particles", "contacts", "increments_done", "wall_time_s",
+                "dem_time_s", "final_unbalanced_ratio", "model"):
+        assert key in s
+    assert s["status"] == "ok" and s["particles"] == 101
+    assert s["contacts"]["pair"] > 100 and s["contacts"]["wall"] > 10
+    assert s["model"]["rotations"] is True and s["model"]["plasticity"] == "none"
+    assert 0 < s["dem_time_s"] <= s["wall_time_s"]
+    assert "settle: t =" in r.stdout  # progress output
+
+
+def test_frictionless_case_models_no_rotations(tmp_path):
+    from orchestrator.case import parse_case
+    from orchestrator.scenes import model_block
+
+    data = copy.deepcopy(SMALL_CASE)
+    data["particles"].update(friction=0.0, wall_friction=0.0)
+    m = model_block(parse_case(data))
+    assert m["rotations"] is False and m["tangential_springs"].startswith("none")
+
+
+def test_template_error_is_reported_with_liggghts_text(tmp_path):
+    templates = tmp_path / "templates"
+    shutil.copytree(ROOT / "ligghts_inputs", templates)
+    setup = templates / "setup.in"
+    setup.write_text(setup.read_text().replace("limitForce on", "limitForce on bogusKeyword"))
+    env = dict(os.environ, ORCHESTRATOR_TEMPLATES=str(templates))
+    case = write_case(tmp_path / "small.toml", SMALL_CASE)
+    r = cli("run", case, "--out", tmp_path / "out", env=env)
+    assert r.returncode == 1
+    assert "ERROR" in r.stderr and "bogusKeyword" in (r.stderr + r.stdout)
+    assert "Traceback" not in r.stderr
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["status"] == "failed" and "ERROR" in summary["reason"]
+
+
+def test_mpi_two_ranks_matches_serial(serial_settle, tmp_path):
+    case, serial, _ = serial_settle
+    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
+               OMPI_MCA_rmaps_base_oversubscribe="1", PYTHONPATH=str(ROOT))
+    r = subprocess.run(["mpirun", "-np", "2", PYTHON, "-m", "orchestrator", "run", str(case),
+                        "--out", str(tmp_path / "out")], cwd=ROOT, env=env, capture_output=True,
+                       text=True, timeout=600)
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    par = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert par["mpi_ranks"] == 2
+    assert par["particles"] == serial["particles"]
+    total_s, total_p = serial["contacts"]["total"], par["contacts"]["total"]
+    assert abs(total_p - total_s) <= 0.03 * total_s
