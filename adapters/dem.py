@@ -137,7 +137,7 @@ class Dem:
                           f"compute {self.PAIR}_s all reduce sum c_{self.PAIR}[7]\n"
                           f"compute {self.PAIR}_a all reduce ave c_{self.PAIR}[7]")
 
-    def set_walls(self, walls: dict[str, Path], moving: tuple[str, ...] = ()):
+    def set_walls(self, walls: dict[str, Path]):
         """Define (or redefine) every wall mesh, the wall fix and the wall compute.
 
         Particles, their velocities and the pair contact history are kept; the
@@ -159,7 +159,6 @@ class Dem:
                           f"compute {self.WALL}_s all reduce sum c_{self.WALL}[9]\n"
                           f"compute {self.WALL}_a all reduce ave c_{self.WALL}[9]\n"
                           f"reset_timestep {step}")
-        self.moving = moving
 
     def _drop_walls(self):
         if not self.walls:

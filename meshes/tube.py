@@ -151,12 +151,11 @@ def disc(radius: float, centre: np.ndarray, normal: np.ndarray, segments: int) -
         occ = gmsh.model.occ
         c = _circle_at_origin(radius)
         gmsh.model.mesh.setTransfiniteCurve(c, segments + 1)
-        s = occ.addPlaneSurface([occ.addCurveLoop([c])])
+        occ.addPlaneSurface([occ.addCurveLoop([c])])
         occ.synchronize()
         gmsh.option.setNumber("Mesh.MeshSizeMax", 2 * math.pi * radius / segments)
         gmsh.model.mesh.generate(2)
         mesh = _collect(2)
-        del s
     finally:
         gmsh.finalize()
     normal = np.asarray(normal, float) / np.linalg.norm(normal)
