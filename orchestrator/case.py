@@ -119,6 +119,11 @@ class Particles(Section):
         return v
 
     @property
+    def frictional(self) -> bool:
+        """Friction anywhere: tangential springs and rotations are then modelled."""
+        return self.friction > 0 or self.wall_friction > 0
+
+    @property
     def mass(self) -> float:
         return self.density * math.pi * self.diameter ** 3 / 6
 

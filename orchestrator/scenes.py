@@ -29,7 +29,7 @@ GROW_STEPS = 60          # LIGGGHTS steps per growth stage
 def model_block(case: Case) -> dict:
     """Which physics this scene models, derived from the case."""
     p = case.particles
-    frictional = p.friction > 0 or p.wall_friction > 0
+    frictional = p.frictional
     kn, kt = p.stiffness()
     return {
         "dem": "LIGGGHTS, linear spring-dashpot (hooke/stiffness), normal force never attractive",
@@ -56,6 +56,7 @@ class DemScene:
         self.history = History(self.out / "history.h5") if self.root else None
         self.increments_done = 0
         self.ratio = float("nan")
+        self.dem: Dem | None = None
 
     def say(self, text: str):
         if self.root:
@@ -71,7 +72,7 @@ class DemScene:
         self.dem = Dem(lmp, wall_model="model hooke/stiffness tangential history",
                        wall_keywords="limitForce on", workdir=self.out)
         kn, kt = p.stiffness()
-        if not (p.friction > 0 or p.wall_friction > 0):
+        if not p.frictional:
             kt = kn
         zeta = case.dem.damping
         margin = 2 * p.diameter
@@ -210,7 +211,7 @@ class DemScene:
     # --- finalise ----------------------------------------------------------------
 
     def summary(self, status: str = "ok", reason: str | None = None) -> dict:
-        dem = getattr(self, "dem", None)
+        dem = self.dem
         pairs, walls = dem.contact_counts() if dem is not None else (0, 0)
         return {
             "status": status, "reason": reason,
