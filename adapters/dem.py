@@ -7,8 +7,9 @@ wall contact lists, read and write particle state, swap a wall mesh. Units are S
 Contact lists come from ``compute pair/gran/local`` and ``compute wall/gran/local``.
 The C API does not give their row count. In serial it is recovered exactly as
 ``sum/ave`` of an id column (``compute reduce``); under MPI each rank holds an unknown
-share of the rows, so the table is written by a ``dump local`` at full precision and
-read back on every rank. Both routes are tested against each other.
+share of the rows, so the tables are written by ``dump local`` at full precision and
+read back on every rank. Both routes are tested against each other. Either way the
+tables are refreshed by a ``run 0`` first (see :meth:`Dem.contacts`).
 """
 from __future__ import annotations
 
@@ -213,47 +214,56 @@ class Dem:
         total = self.lmp.compute_scalar(cid + "_s")
         return 0 if total == 0 else int(round(total / self.lmp.compute_scalar(cid + "_a")))
 
-    def _table(self, cid: str, ncols: int, route: str | None = None) -> np.ndarray:
-        route = route or self.route
-        if route == "memory":
-            return self.lmp.compute_local_array(cid, self._count(cid), ncols)
-        return self._dump_table(cid, ncols)
-
-    def _dump_table(self, cid: str, ncols: int) -> np.ndarray:
+    def _dump_tables(self, specs: list[tuple[str, int]]) -> list[np.ndarray]:
+        """Local compute tables written by ``dump local`` in one ``run 0``, read on rank 0."""
         comm = self.lmp.comm
-        path = None
+        paths = [None] * len(specs)
         if comm.rank == 0:
-            fd, path = tempfile.mkstemp(prefix=f"{cid}.", suffix=".dump", dir=self.workdir)
-            os.close(fd)
-        path = comm.bcast(path, root=0)
-        cols = " ".join(f"c_{cid}[{k + 1}]" for k in range(ncols))
-        fmt = " ".join(["%.17g"] * ncols)
-        self.lmp.commands(f"dump cdump all local 1 {path} {cols}\n"
-                          f'dump_modify cdump format "{fmt}"\n'
-                          "run 0 post no\nundump cdump")
-        table = None
+            for k, (cid, _) in enumerate(specs):
+                fd, paths[k] = tempfile.mkstemp(prefix=f"{cid}.", suffix=".dump", dir=self.workdir)
+                os.close(fd)
+        paths = comm.bcast(paths, root=0)
+        lines = []
+        for k, ((cid, ncols), path) in enumerate(zip(specs, paths)):
+            cols = " ".join(f"c_{cid}[{c + 1}]" for c in range(ncols))
+            fmt = " ".join(["%.17g"] * ncols)
+            lines += [f"dump cdump{k} all local 1 {path} {cols}", f'dump_modify cdump{k} format "{fmt}"']
+        lines.append("run 0 post no")
+        lines += [f"undump cdump{k}" for k in range(len(specs))]
+        self.lmp.commands("\n".join(lines))
+        tables = None
         if comm.rank == 0:
-            lines = Path(path).read_text().splitlines()
-            n = int(lines[3])
-            table = np.loadtxt(lines[9:9 + n], ndmin=2).reshape(n, ncols)
-            os.unlink(path)
-        return comm.bcast(table, root=0)
+            tables = []
+            for (_, ncols), path in zip(specs, paths):
+                text = Path(path).read_text().splitlines()
+                n = int(text[3])
+                tables.append(np.loadtxt(text[9:9 + n], ndmin=2).reshape(n, ncols))
+                os.unlink(path)
+        return comm.bcast(tables, root=0)
 
-    def pair_contacts(self, route: str | None = None) -> PairContacts:
-        """Pair contacts of the present state (call :meth:`refresh` after moving anything)."""
-        return _pair_contacts(self._table(self.PAIR, PAIR_NCOLS, route))
+    def contacts(self, route: str | None = None) -> tuple[PairContacts, WallContacts]:
+        """Pair and wall contacts of the present positions, after one ``run 0``.
 
-    def wall_contacts(self, route: str | None = None) -> WallContacts:
-        return _wall_contacts(self._table(self.WALL, WALL_NCOLS, route))
+        The ``run 0`` is needed: after a ``run N`` LIGGGHTS' local computes still hold
+        the contacts of that run's first step, not of its last. It also recomputes the
+        net forces, so :meth:`net_forces` afterwards is consistent with the contacts.
+        """
+        specs = [(self.PAIR, PAIR_NCOLS), (self.WALL, WALL_NCOLS)]
+        if (route or self.route) == "memory":
+            self.refresh()
+            tables = [self.lmp.compute_local_array(cid, self._count(cid), ncols) for cid, ncols in specs]
+        else:
+            tables = self._dump_tables(specs)
+        return _pair_contacts(tables[0]), _wall_contacts(tables[1])
 
     def contact_counts(self) -> tuple[int, int]:
-        """(pair, wall) contact counts over all ranks, exact under MPI too."""
+        """(pair, wall) contact counts of the present positions over all ranks, exact under MPI too."""
+        self.refresh()
         return self._count(self.PAIR), self._count(self.WALL) if self.walls else 0
 
-    def wall_force(self, name: str, contacts: WallContacts | None = None) -> np.ndarray:
+    def wall_force(self, name: str, walls: WallContacts) -> np.ndarray:
         """Total force the particles exert on one wall (N), summed from its contacts."""
-        w = contacts if contacts is not None else self.wall_contacts()
-        return -w.force[w.mesh == self.wall_index(name)].sum(axis=0)
+        return -walls.force[walls.mesh == self.wall_index(name)].sum(axis=0)
 
 
 def unbalanced_ratio(net_force: np.ndarray, contact_forces: list[np.ndarray]) -> float:

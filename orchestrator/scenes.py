@@ -132,8 +132,7 @@ class DemScene:
 
     def measure(self) -> dict:
         """Contacts, wall forces and the unbalanced ratio of the present state."""
-        pairs = self.dem.pair_contacts()
-        walls = self.dem.wall_contacts()
+        pairs, walls = self.dem.contacts()
         net = self.dem.net_forces()
         self.ratio = unbalanced_ratio(net, [pairs.force, walls.force])
         return {"pairs": pairs, "walls": walls, "ratio": self.ratio}

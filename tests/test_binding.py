@@ -10,11 +10,10 @@ from tests.oracles import point_triangle_distance, sphere_pairs
 
 def test_pair_contacts_match_kdtree(small_scene):
     dem = small_scene.dem
-    dem.refresh()
     x, r = dem.positions(), dem.radii()
     ids = np.arange(1, len(x) + 1)
     expected = sphere_pairs(x, r, ids)
-    pairs = dem.pair_contacts()
+    pairs, _ = dem.contacts()
     got = {(int(min(a, b)), int(max(a, b))): d for a, b, d in zip(pairs.i, pairs.j, pairs.overlap)}
     assert len(got) > 50
     assert set(got) == set(expected)
@@ -27,8 +26,7 @@ def test_pair_contacts_match_kdtree(small_scene):
     v, omega = dem.velocities(), dem.lmp.gather("omega", 3)
     dem.set_velocities(0 * v)
     dem.lmp.scatter("omega", 0 * omega)
-    dem.refresh()
-    at_rest = dem.pair_contacts()
+    at_rest, _ = dem.contacts()
     fn = np.linalg.norm(at_rest.force_normal, axis=1)
     assert np.allclose(fn, small_scene.case.particles.kn * at_rest.overlap, rtol=1e-9)
     dem.set_velocities(v)
@@ -37,9 +35,8 @@ def test_pair_contacts_match_kdtree(small_scene):
 
 def assert_wall_contacts_match(dem, mesh, name):
     """Wall contacts of ``name`` agree with point-to-triangle distances to ``mesh``."""
-    dem.refresh()
     x, r = dem.positions(), dem.radii()
-    walls = dem.wall_contacts()
+    _, walls = dem.contacts()
     tri = mesh.points[mesh.triangles]
     on_mesh = walls.mesh == dem.wall_index(name)
     assert on_mesh.sum() > 10
@@ -65,9 +62,7 @@ def test_wall_contacts_match_triangle_distances(small_scene):
 
 def test_memory_and_dump_routes_agree(small_scene):
     dem = small_scene.dem
-    dem.refresh()
-    for read in (dem.pair_contacts, dem.wall_contacts):
-        a, b = read(route="memory"), read(route="dump")
+    for a, b in zip(dem.contacts(route="memory"), dem.contacts(route="dump")):
         assert len(a) > 0 and len(a) == len(b)
         assert np.array_equal(a.force, b.force) and np.array_equal(a.overlap, b.overlap)
 
@@ -92,7 +87,6 @@ def test_positions_round_trip_bit_for_bit(small_scene):
 
 def test_mesh_swap_keeps_particles(small_scene, tmp_path):
     dem = small_scene.dem
-    dem.refresh()
     x0, n0 = dem.positions(), dem.lmp.natoms
     # the same bore meshed finer: another STL, whose facets lie closer to the circle
     finer = bore(small_scene, 2 * small_scene.case.tube.wall_segments)
@@ -106,12 +100,14 @@ def test_mesh_swap_keeps_particles(small_scene, tmp_path):
     assert_wall_contacts_match(dem, bore(small_scene), "tube")
 
 
-def test_net_force_is_the_sum_of_contact_forces_and_gravity(small_scene):
-    """LIGGGHTS' per-particle force equals the contact lists summed per particle plus weight."""
+@pytest.mark.parametrize("steps_before", [0, 50], ids=["after-run-0", "after-run-50"])
+def test_net_force_is_the_sum_of_contact_forces_and_gravity(small_scene, steps_before):
+    """LIGGGHTS' per-particle force equals the contact lists summed per particle plus weight,
+    also right after a run (the local computes would otherwise be stale)."""
     dem = small_scene.dem
-    dem.refresh()
+    dem.run(steps_before)
+    pairs, walls = dem.contacts()
     f = dem.net_forces()
-    pairs, walls = dem.pair_contacts(), dem.wall_contacts()
     n = len(f)
     total = np.zeros((n, 3))
     np.add.at(total, pairs.i - 1, pairs.force)
