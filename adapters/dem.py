@@ -178,15 +178,19 @@ class Dem:
 
     # --- state -------------------------------------------------------------------
 
-    def run(self, steps: int):
-        """Advance ``steps`` LIGGGHTS time steps; the time spent is added to ``run_time`` (s)."""
+    def _timed(self, commands: str):
+        """Run LIGGGHTS commands, adding the time spent to ``run_time`` (s)."""
         t = time.perf_counter()
-        self.lmp.command(f"run {int(steps)}")
+        self.lmp.commands(commands)
         self.run_time += time.perf_counter() - t
+
+    def run(self, steps: int):
+        """Advance ``steps`` LIGGGHTS time steps."""
+        self._timed(f"run {int(steps)}")
 
     def refresh(self):
         """``run 0``: forces and contact lists for the present positions."""
-        self.lmp.command("run 0 post no")
+        self._timed("run 0 post no")
 
     def positions(self) -> np.ndarray:
         """All particle centres ordered by id, shape (natoms, 3) (m)."""
@@ -230,7 +234,7 @@ class Dem:
             lines += [f"dump cdump{k} all local 1 {path} {cols}", f'dump_modify cdump{k} format "{fmt}"']
         lines.append("run 0 post no")
         lines += [f"undump cdump{k}" for k in range(len(specs))]
-        self.lmp.commands("\n".join(lines))
+        self._timed("\n".join(lines))
         tables = None
         if comm.rank == 0:
             tables = []
