@@ -1,0 +1,355 @@
+"""Static equilibrium of a contact network by minimising the incremental potential.
+
+Units: SI. For a :class:`~orchestrator.network.Network` and the present unbalanced
+load T (forces, and torques for eq. 3.1, as LIGGGHTS reports them), the increment ΔU
+minimises the consistent incremental potential
+
+    Ψ(ΔU) = Σ_c ½ kn_c max(α_c + Δα_c, 0)² + Σ_stick ½ kt_c |Δγ_c|² − Lᵀ ΔU,
+    L     = T + B_nᵀ kn max(α, 0),
+
+so that −∇Ψ(0) = T, and −∇Ψ(ΔU) is the net force after the increment: the minimiser
+is in equilibrium. With every contact closed this is ½ ΔUᵀ A K Aᵀ ΔU − Tᵀ ΔU. The
+paper prints −½ Tᵀ ΔU (eqs. 3.1, 3.2); that minimiser carries half the load
+(:func:`potential` with ``load_factor=0.5`` shows it, see the tests). The max(·, 0)
+is eq. 2.7's "Δα ≥ −α": contacts carry no tension.
+
+Ψ is convex and piecewise quadratic. It is minimised by semismooth Newton on the
+active set (closed contacts) with a backtracking line search on Ψ, so every step
+descends. Particles whose own active contacts cannot hold them (rattlers, one or two
+contacts, coplanar normals) and clusters touching no wall are held fixed (pinned)
+for the step; nothing is added to the stiffness. eq. 3.1 keeps tangential springs
+elastic (stick); contacts whose trial force exceeds Coulomb (|V| > μN) are then slid
+at the Coulomb force in an outer iteration (``coulomb_passes``).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.csgraph as csgraph
+import scipy.sparse.linalg as spla
+
+from orchestrator.network import Network, skew
+
+RANK_TOLERANCE = 1e-8   # a particle's own stiffness block with λmin < this·λmax is singular
+CG_MAX_ITERATIONS = 5000
+CAPPED_STEPS = 3        # this many Newton steps in a row cut to max_step: a mechanism
+
+
+class EquilibriumError(RuntimeError):
+    """The network has no equilibrium reachable by the solver, with the reason."""
+
+
+@dataclass
+class Settings:
+    rotations: bool = False           # eq. 3.1 (True) or eq. 3.2 (False)
+    linear_solver: str = "direct"     # "direct" (SuperLU, reused) or "cg" (block-Jacobi CG)
+    tolerance: float = 1e-11          # model ratio: mean |residual| / mean contact force
+    max_newton: int = 60
+    max_step: float = 0.25            # largest centre move per Newton step, fraction of R
+    coulomb_passes: int = 5
+    cg_tolerance: float = 1e-12
+
+
+@dataclass
+class Solution:
+    du: np.ndarray                    # (n, 3) centre displacements (m)
+    dtheta: np.ndarray                # (n, 3) rotations (rad), zeros for eq. 3.2
+    status: str                       # "converged", "held", "mechanism", "max_iterations", "line_search_failed"
+    message: str = ""
+    newton_iterations: int = 0
+    active_set_changes: int = 0       # contacts opened or closed, summed over Newton steps
+    factorisations: int = 0
+    linear_iterations: int = 0        # CG iterations (0 for the direct solver)
+    model_ratio: float = 0.0          # the model's own unbalanced ratio at the solution
+    pinned: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # fully held particles
+    held_dofs: int = 0                # dofs held fixed (no stiffness of their own)
+    open_contacts: int = 0            # contacts in the network that end with no force
+    slipping: int = 0                 # contacts at the Coulomb limit
+    coulomb_passes: int = 0
+    solve_time_s: float = 0.0
+    normal_force: np.ndarray | None = None   # (m,) kn·max(α + Δα, 0) at the solution (N)
+
+
+def potential(net: Network, load: np.ndarray, x: np.ndarray, rotations: bool = False,
+              load_factor: float = 1.0) -> float:
+    """Ψ(x) with L as in the module docstring (stick tangential springs for eq. 3.1).
+
+    ``load_factor = 0.5`` is the functional as printed in the paper (½ on Tᵀ ΔU)."""
+    bn = net.normal_operator(rotations)
+    alpha = net.shifted_overlap()
+    s = np.maximum(alpha + bn @ x, 0.0)
+    energy = 0.5 * np.dot(net.kn, s ** 2)
+    energy -= np.dot(load_factor * load + bn.T @ (net.kn * np.maximum(net.overlap, 0.0)), x)
+    if rotations:
+        g = (net.wall_slip().ravel() + net.tangential_operator() @ x).reshape(-1, 3)
+        energy += 0.5 * np.dot(net.kt, np.einsum("ij,ij->i", g, g))
+    return float(energy)
+
+
+class _Problem:
+    """Ψ, its gradient and generalised Hessian for fixed stick/slip states."""
+
+    def __init__(self, net: Network, load: np.ndarray, rotations: bool):
+        self.net, self.rotations = net, rotations
+        self.bn = net.normal_operator(rotations)
+        self.alpha = net.shifted_overlap()
+        self.load = load + self.bn.T @ (net.kn * np.maximum(net.overlap, 0.0))
+        self.extra = np.zeros_like(load)
+        if rotations:
+            self.bt = net.tangential_operator()
+            self.gamma0 = net.wall_slip().ravel()
+            self.set_stick(np.ones(net.m, dtype=bool), np.zeros((net.m, 3)))
+
+    def set_stick(self, stick: np.ndarray, slip_force: np.ndarray):
+        """Tangential springs on ``stick`` contacts; ``slip_force`` (m, 3) on a for the others."""
+        kt = np.repeat(self.net.kt * stick, 3)
+        self.kt_rows = kt
+        self.tt = (self.bt.T @ sp.diags(kt) @ self.bt).tocsr()
+        self.extra = -(self.bt.T @ (slip_force * ~stick[:, None]).ravel())
+
+    def gap(self, x):
+        return self.alpha + self.bn @ x
+
+    def energy(self, x) -> float:
+        s = np.maximum(self.gap(x), 0.0)
+        e = 0.5 * np.dot(self.net.kn, s ** 2) - np.dot(self.load + self.extra, x)
+        if self.rotations:
+            g = self.gamma0 + self.bt @ x
+            e += 0.5 * np.dot(self.kt_rows, g ** 2)
+        return float(e)
+
+    def gradient(self, x) -> np.ndarray:
+        g = self.bn.T @ (self.net.kn * np.maximum(self.gap(x), 0.0)) - self.load - self.extra
+        if self.rotations:
+            g += self.tt @ x + self.bt.T @ (self.kt_rows * self.gamma0)
+        return g
+
+    def hessian(self, active) -> sp.csr_matrix:
+        h = self.bn.T @ sp.diags(self.net.kn * active) @ self.bn
+        return (h + self.tt).tocsr() if self.rotations else h.tocsr()
+
+
+def _diagonal_blocks(h: sp.csr_matrix) -> np.ndarray:
+    """The 3 × 3 diagonal blocks of h, shape (dofs/3, 3, 3)."""
+    nb = h.shape[0] // 3
+    idx = 3 * np.arange(nb)[:, None] + np.arange(3)
+    return np.asarray(h[idx.repeat(3, 1).ravel(), np.tile(idx, (1, 3)).ravel()]).reshape(nb, 3, 3)
+
+
+def _held_dofs(h: sp.csr_matrix, net: Network, active: np.ndarray, rotations: bool) -> np.ndarray:
+    """Boolean per dof: dofs the particle's own closed contacts cannot hold.
+
+    A dof with no stiffness of its own is held; a block that is still singular
+    (e.g. one oblique contact) is held whole; so are clusters that reach no wall
+    through closed contacts (their rigid motion is free)."""
+    blocks = _diagonal_blocks(h)
+    d = np.einsum("kii->ki", blocks)
+    scale = d.max(axis=1)
+    held = ~(d > RANK_TOLERANCE * scale[:, None])
+    reduced = np.where(held[:, :, None] | held[:, None, :], 0.0, blocks)
+    reduced[:, np.arange(3), np.arange(3)] += held * np.where(scale > 0, scale, 1.0)[:, None]
+    lam = np.linalg.eigvalsh(reduced)
+    held |= (lam[:, 0] <= RANK_TOLERANCE * lam[:, 2])[:, None]
+    n = net.n
+    held[net.undefined] = True
+    if rotations:
+        held[n + net.undefined] = True
+    fixed = held[:n].all(axis=1)
+    pair = active & ~net.is_wall
+    ground = np.concatenate([net.a[active & net.is_wall], np.flatnonzero(fixed)])
+    graph = sp.coo_matrix((np.ones(pair.sum() + len(ground)),
+                           (np.concatenate([net.a[pair], ground]),
+                            np.concatenate([net.b[pair], np.full(len(ground), n)]))), shape=(n + 1, n + 1))
+    _, label = csgraph.connected_components(graph, directed=False)
+    floating = label[:n] != label[n]
+    held[:n][floating] = True
+    if rotations:
+        held[n:][floating] = True
+    return held.ravel()
+
+
+class _LinearSolver:
+    """H_ff dx = r on the free dofs: SuperLU reused while (active, pinned) repeat, or CG."""
+
+    def __init__(self, kind: str, cg_tolerance: float):
+        self.kind, self.cg_tolerance = kind, cg_tolerance
+        self.key, self.factor = None, None
+        self.factorisations = self.iterations = 0
+
+    def solve(self, h: sp.csr_matrix, r: np.ndarray, key: bytes) -> np.ndarray:
+        """The step; raises :class:`Mechanism` when h is singular for this right-hand side."""
+        if self.kind == "cg":
+            return self._cg(h, r)
+        if key != self.key:
+            try:
+                self.factor = spla.splu(h.tocsc(), permc_spec="MMD_AT_PLUS_A",
+                                        diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+            except RuntimeError:
+                raise Mechanism("the stiffness matrix is exactly singular") from None
+            self.key = key
+            self.factorisations += 1
+        return self.factor.solve(r)
+
+    def _cg(self, h: sp.csr_matrix, r: np.ndarray) -> np.ndarray:
+        nb = h.shape[0] // 3
+        inverse = np.linalg.inv(_diagonal_blocks(h))
+        precondition = spla.LinearOperator(h.shape, lambda v: np.einsum("kij,kj->ki", inverse,
+                                                                         v.reshape(nb, 3)).ravel())
+        count = [0]
+
+        def tick(_):
+            count[0] += 1
+
+        dx, info = spla.cg(h, r, tol=self.cg_tolerance, atol=0.0, M=precondition,
+                           maxiter=min(20 * h.shape[0], CG_MAX_ITERATIONS), callback=tick)
+        self.iterations += count[0]
+        if info != 0:
+            raise Mechanism(f"CG did not converge in {count[0]} iterations")
+        return dx
+
+
+class Mechanism(Exception):
+    """The load drives a motion no contact resists (internal to the Newton loop)."""
+
+
+def _model_ratio(grad: np.ndarray, free: np.ndarray, normal_force: np.ndarray, radius: np.ndarray) -> float:
+    """The model's unbalanced ratio: mean over particles of |residual force| (and of
+    |residual torque|/R for eq. 3.1, whichever is larger) / mean closed-contact force."""
+    n = len(radius)
+    g = np.where(free, grad, 0.0).reshape(-1, n, 3)
+    size = np.linalg.norm(g, axis=2)
+    if len(size) == 2:
+        size[1] /= radius
+    closed = normal_force[normal_force > 0]
+    if len(closed) == 0:
+        return 0.0 if not g.any() else float("inf")
+    return float(size.mean(axis=1).max() / closed.mean())
+
+
+def _newton(p: _Problem, x: np.ndarray, settings: Settings, linear: _LinearSolver, sol: Solution) -> np.ndarray:
+    net, n = p.net, p.net.n
+    # A centre moves at most max_step·R per step, a rotation at most max_step rad.
+    limit = settings.max_step * np.concatenate([net.radius, np.ones(n if settings.rotations else 0)])
+    previous, capped = None, 0
+    for _ in range(settings.max_newton):
+        gap = p.gap(x)
+        active = gap > 0
+        if previous is not None:
+            sol.active_set_changes += int(np.count_nonzero(active != previous))
+        previous = active
+        h = p.hessian(active)
+        free = ~_held_dofs(h, net, active, settings.rotations)
+        grad = p.gradient(x)
+        sol.model_ratio = _model_ratio(grad, free, net.kn * np.maximum(gap, 0.0), net.radius)
+        sol.pinned = np.flatnonzero(~free[:3 * n].reshape(n, 3).any(axis=1))
+        sol.held_dofs = int(np.count_nonzero(~free))
+        if not free.any():
+            sol.status = "held"
+            return x
+        if sol.model_ratio <= settings.tolerance:
+            sol.status = "converged"
+            return x
+        sol.newton_iterations += 1
+        # Held dofs get the row and column of the identity: the size and block
+        # structure stay, and their step is exactly zero.
+        keep = sp.diags(free.astype(float))
+        h_free = (keep @ h @ keep + sp.diags((~free).astype(float))).tocsr()
+        try:
+            dx = linear.solve(h_free, np.where(free, -grad, 0.0), active.tobytes() + free.tobytes())
+        except Mechanism as e:
+            sol.status, sol.message = "mechanism", f"{e}: the load drives a motion no contact resists"
+            return x
+        move = np.linalg.norm(dx.reshape(-1, 3), axis=1)
+        scale = min(1.0, float(np.min(limit / np.maximum(move, 1e-300)))) if np.all(np.isfinite(dx)) else 0.0
+        capped = capped + 1 if scale < 1.0 else 0
+        if capped >= CAPPED_STEPS or scale == 0.0:
+            sol.status = "mechanism"
+            sol.message = (f"{CAPPED_STEPS} Newton steps in a row moved a ball by more than "
+                           f"{settings.max_step:g} R: the load drives a motion no contact resists")
+            return x
+        dx *= scale
+        e0, slope = p.energy(x), float(np.dot(grad, dx))
+        t = 1.0
+        while p.energy(x + t * dx) > e0 + 1e-4 * t * slope + 1e-15 * abs(e0):
+            t *= 0.5
+            if t < 1e-12:
+                sol.status = "line_search_failed"
+                return x
+        x = x + t * dx
+    sol.status = "max_iterations"
+    return x
+
+
+def solve(net: Network, force: np.ndarray, torque: np.ndarray | None = None,
+          settings: Settings = Settings()) -> Solution:
+    """Minimise Ψ for the network under the unbalanced ``force`` (n, 3) (and ``torque``)."""
+    t0 = time.perf_counter()
+    rot = settings.rotations
+    n = net.n
+    load = np.asarray(force, dtype=float).reshape(-1).copy()
+    if rot:
+        load = np.concatenate([load, np.zeros(3 * n) if torque is None else np.asarray(torque, float).ravel()])
+    if not np.all(np.isfinite(load)) or not np.all(np.isfinite(net.overlap)):
+        raise EquilibriumError("non-finite load or overlap in the network")
+    sol = Solution(du=np.zeros((n, 3)), dtheta=np.zeros((n, 3)), status="converged")
+    linear = _LinearSolver(settings.linear_solver, settings.cg_tolerance)
+    p = _Problem(net, load, rot)
+    x = np.zeros(net.dofs(rot))
+    if n > 0:
+        x = _newton(p, x, settings, linear, sol)
+        if rot and net.m:
+            x = _coulomb(p, x, settings, linear, sol)
+    sol.factorisations, sol.linear_iterations = linear.factorisations, linear.iterations
+    sol.du = x[:3 * n].reshape(n, 3)
+    if rot:
+        sol.dtheta = x[3 * n:].reshape(n, 3)
+    sol.normal_force = net.kn * np.maximum(p.gap(x), 0.0) if net.m else np.zeros(0)
+    sol.open_contacts = int(np.count_nonzero(sol.normal_force == 0))
+    sol.solve_time_s = time.perf_counter() - t0
+    return sol
+
+
+def trial_tangential_force(p: _Problem, x: np.ndarray) -> np.ndarray:
+    """Present tangential force plus kt·Δγ on every contact (m, 3) (N)."""
+    net = p.net
+    gamma = (p.gamma0 + p.bt @ x).reshape(-1, 3)
+    return net.tangential_force + net.kt[:, None] * gamma
+
+
+def _coulomb(p: _Problem, x: np.ndarray, settings: Settings, linear: _LinearSolver, sol: Solution) -> np.ndarray:
+    """Outer iteration: contacts beyond |V| ≤ μN slide at μN along their trial force."""
+    net = p.net
+    stick = np.ones(net.m, dtype=bool)
+    for k in range(settings.coulomb_passes + 1):
+        normal = net.kn * np.maximum(p.gap(x), 0.0)
+        trial = trial_tangential_force(p, x)
+        size = np.linalg.norm(trial, axis=1)
+        limit = net.friction * normal
+        over = stick & (size > limit * (1 + 1e-9) + 1e-300)
+        sol.slipping = int(np.count_nonzero(~stick | over))
+        if not over.any() or k == settings.coulomb_passes:
+            sol.coulomb_passes = k
+            return x
+        stick &= ~over
+        direction = trial / np.maximum(size, 1e-300)[:, None]
+        slide = limit[:, None] * direction - net.tangential_force
+        p.set_stick(stick, slide)
+        linear.key = None
+        x = _newton(p, x, settings, linear, sol)
+    return x
+
+
+def torque_of(net: Network, tangential: np.ndarray) -> np.ndarray:
+    """Torque (n, 3) of tangential forces (m, 3) on a: R_a n × f on a and R_b n × f on b."""
+    torque = np.zeros((net.n, 3))
+    arm = np.cross(net.normal, tangential)
+    np.add.at(torque, net.a, net.radius[net.a][:, None] * arm)
+    pair = ~net.is_wall
+    np.add.at(torque, net.b[pair], net.radius[net.b[pair]][:, None] * arm[pair])
+    return torque
+
+
+__all__ = ["Settings", "Solution", "EquilibriumError", "solve", "potential", "skew", "torque_of"]

@@ -1,0 +1,157 @@
+"""The linearised contact network: the matrices of the paper's eqs. 2.3–2.15.
+
+Units: SI (m, N, N/m, rad). Particles are numbered 0 … n−1 in LIGGGHTS id order.
+The unknowns are ΔU = [Δu] (3n, eq. 3.2) or ΔU = [Δu, Δθ] (6n, eq. 3.1), where Δu
+are centre displacements and Δθ small rotation vectors, each stored particle-major
+(Δu of particle i at 3i … 3i+2).
+
+Every contact c joins a first body ``a`` (a particle) and a second body ``b`` (a
+particle, or a wall when ``b = -1``) with the unit normal n from a to b. Then
+
+* overlap increment (eq. 2.7):        Δα = nᵀ(Δu_a − Δu_b),   grows as they approach;
+* tangential relative displacement of b's contact point seen from a's (eq. 2.8):
+                                        Δγ = P(Δu_b − Δu_a) + n × (R_a Δθ_a + R_b Δθ_b),
+  with P = I − n nᵀ and R_b = 0 for a wall.
+
+A wall has no unknowns. It carries a prescribed displacement Δw (the FEM-given wall
+motion of a coupling increment): Δα gains −nᵀΔw and Δγ gains PΔw. This is how the
+paper's boundary constraint K A_Bᵀ ΔU = ΔF_B enters: the wall contact forces follow
+from the wall motion, so they are not unknowns of their own.
+
+A normal spring pushes a away from b with kn·max(α, 0); a tangential spring pulls a
+along with b with kt·Δγ (and b back), with torques R_a n × f and R_b n × f.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.sparse as sp
+
+UNDEFINED_NORMAL = 1e-9   # a branch shorter than this fraction of R has no normal
+
+
+@dataclass
+class Network:
+    """Contacts of one state. Arrays are (m,) or (m, 3); see the module docstring."""
+    radius: np.ndarray                 # (n,) particle radii
+    a: np.ndarray                      # (m,) first particle of each contact
+    b: np.ndarray                      # (m,) second particle, −1 for a wall
+    normal: np.ndarray                 # (m, 3) unit normal a → b
+    overlap: np.ndarray                # (m,) α (m), negative for a gap
+    kn: np.ndarray                     # (m,) normal stiffness (N/m)
+    kt: np.ndarray                     # (m,) tangential stiffness (N/m)
+    wall_motion: np.ndarray | None = None       # (m, 3) Δw of wall contacts, 0 elsewhere
+    tangential_force: np.ndarray | None = None  # (m, 3) present tangential force on a (N)
+    friction: np.ndarray | None = None          # (m,) Coulomb coefficient μ
+    undefined: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+
+    @property
+    def n(self) -> int:
+        return len(self.radius)
+
+    @property
+    def m(self) -> int:
+        return len(self.a)
+
+    @property
+    def is_wall(self) -> np.ndarray:
+        return self.b < 0
+
+    def dofs(self, rotations: bool) -> int:
+        return 6 * self.n if rotations else 3 * self.n
+
+    def shifted_overlap(self) -> np.ndarray:
+        """α − nᵀΔw: the overlaps once the walls have moved."""
+        if self.wall_motion is None:
+            return self.overlap
+        return self.overlap - np.einsum("ij,ij->i", self.normal, self.wall_motion)
+
+    def wall_slip(self) -> np.ndarray:
+        """PΔw (m, 3): the tangential displacement the wall motion imposes."""
+        if self.wall_motion is None:
+            return np.zeros((self.m, 3))
+        w = self.wall_motion
+        return w - self.normal * np.einsum("ij,ij->i", self.normal, w)[:, None]
+
+    def normal_operator(self, rotations: bool = False) -> sp.csr_matrix:
+        """B_n (m × dofs): Δα = B_n ΔU (the normal rows of the paper's Aᵀ, eq. 2.12)."""
+        m, k = self.m, np.arange(3)
+        rows = np.repeat(np.arange(m), 3)
+        cols = (3 * self.a[:, None] + k).ravel()
+        data = self.normal.ravel()
+        pair = ~self.is_wall
+        rows = np.concatenate([rows, np.repeat(np.arange(m)[pair], 3)])
+        cols = np.concatenate([cols, (3 * self.b[pair][:, None] + k).ravel()])
+        data = np.concatenate([data, -self.normal[pair].ravel()])
+        return sp.csr_matrix((data, (rows, cols)), shape=(m, self.dofs(rotations)))
+
+    def tangential_operator(self) -> sp.csr_matrix:
+        """B_t (3m × 6n): Δγ = B_t ΔU (the tangential rows of the paper's Aᵀ, eq. 2.12)."""
+        m, n = self.m, self.n
+        nrm = self.normal
+        proj = np.eye(3)[None] - nrm[:, :, None] * nrm[:, None, :]
+        cross = skew(nrm)
+        row = 3 * np.arange(m)[:, None, None] + np.arange(3)[None, :, None]
+        rows, cols, data = [], [], []
+
+        def put(body, block, offset):
+            keep = body >= 0
+            shape = (int(keep.sum()), 3, 3)
+            c = offset + 3 * body[keep][:, None, None] + np.arange(3)[None, None, :]
+            rows.append(np.broadcast_to(row[keep], shape).ravel())
+            cols.append(np.broadcast_to(c, shape).ravel())
+            data.append(block[keep].ravel())
+
+        put(self.a, -proj, 0)
+        put(self.b, proj, 0)
+        put(self.a, self.radius[self.a][:, None, None] * cross, 3 * n)
+        rb = np.where(self.b >= 0, self.radius[np.maximum(self.b, 0)], 0.0)
+        put(self.b, rb[:, None, None] * cross, 3 * n)
+        return sp.csr_matrix((np.concatenate(data), (np.concatenate(rows), np.concatenate(cols))),
+                             shape=(3 * m, 6 * n))
+
+
+def skew(v: np.ndarray) -> np.ndarray:
+    """[v]× for each row of v (k, 3) → (k, 3, 3), so that [v]× w = v × w."""
+    z = np.zeros(len(v))
+    return np.stack([np.stack([z, -v[:, 2], v[:, 1]], -1),
+                     np.stack([v[:, 2], z, -v[:, 0]], -1),
+                     np.stack([-v[:, 1], v[:, 0], z], -1)], 1)
+
+
+def network_from_contacts(radius: np.ndarray, x: np.ndarray, pair_ab: np.ndarray, pair_overlap: np.ndarray,
+                          wall_particle: np.ndarray, wall_point: np.ndarray, wall_overlap: np.ndarray,
+                          kn: float, kt: float, friction: float = 0.0, wall_friction: float = 0.0,
+                          pair_tangential: np.ndarray | None = None,
+                          wall_tangential: np.ndarray | None = None) -> Network:
+    """A :class:`Network` from contact lists (indices 0 … n−1, positions x (n, 3)).
+
+    Pair normals are the centre-to-centre directions (eq. 2.5), wall normals point from
+    the centre to the wall contact point (eq. 2.6). A contact whose branch is shorter
+    than ``UNDEFINED_NORMAL``·R has no normal: it is left out and its particles are
+    listed in ``Network.undefined``, to be held fixed by the solver.
+    """
+    pair_ab = np.asarray(pair_ab, dtype=np.int64).reshape(-1, 2)
+    wall_particle = np.asarray(wall_particle, dtype=np.int64)
+    branch = np.concatenate([x[pair_ab[:, 1]] - x[pair_ab[:, 0]],
+                             np.asarray(wall_point).reshape(-1, 3) - x[wall_particle]])
+    a = np.concatenate([pair_ab[:, 0], wall_particle])
+    b = np.concatenate([pair_ab[:, 1], np.full(len(wall_particle), -1)])
+    length = np.linalg.norm(branch, axis=1)
+    ok = length > UNDEFINED_NORMAL * radius[a]
+    undefined = np.unique(np.concatenate([a[~ok], b[~ok][b[~ok] >= 0]]))
+    m = len(a)
+    tangential = np.concatenate([np.zeros((len(pair_ab), 3)) if pair_tangential is None else pair_tangential,
+                                 np.zeros((len(wall_particle), 3)) if wall_tangential is None else wall_tangential])
+    mu = np.concatenate([np.full(len(pair_ab), friction), np.full(len(wall_particle), wall_friction)])
+    normal = branch[ok] / length[ok, None]
+    return Network(radius=np.asarray(radius, dtype=float), a=a[ok], b=b[ok], normal=normal,
+                   overlap=np.concatenate([pair_overlap, wall_overlap])[ok],
+                   kn=np.full(m, float(kn))[ok], kt=np.full(m, float(kt))[ok],
+                   tangential_force=tangential[ok], friction=mu[ok], undefined=undefined)
+
+
+def contact_set(a: np.ndarray, b: np.ndarray) -> set[tuple[int, int]]:
+    """The contacts as a set of (a, b) pairs, b = −1 for walls (one entry per particle–wall)."""
+    return set(zip(np.asarray(a).tolist(), np.asarray(b).tolist()))

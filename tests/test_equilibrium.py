@@ -1,0 +1,256 @@
+"""The equilibrium kernel (orchestrator.equilibrium) against hand-computed answers.
+
+No solver is involved: networks are built from arrays. Units SI."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.optimize import minimize
+
+from orchestrator.equilibrium import EquilibriumError, Settings, potential, solve
+from orchestrator.network import network_from_contacts
+
+KN, R, D0 = 1e5, 1e-3, 1e-6
+
+
+def chain(load_on_middle: float, kn: float = KN):
+    """wall | 0 | 1 | 2 | wall along x, every overlap D0, a force on sphere 1 (+x)."""
+    s = 2 * R - D0
+    x = np.array([[R - D0, 0, 0], [R - D0 + s, 0, 0], [R - D0 + 2 * s, 0, 0]])
+    top = x[2, 0] + R - D0
+    net = network_from_contacts(np.full(3, R), x, [[0, 1], [1, 2]], [D0, D0], [0, 2],
+                                [[0, 0, 0], [top, 0, 0]], [D0, D0], kn, kn)
+    force = np.zeros((3, 3))
+    force[1, 0] = load_on_middle
+    return net, force
+
+
+def residual(net, force, du):
+    """Net force after the increment, from the springs directly (test oracle)."""
+    alpha = net.overlap + np.einsum("ij,ij->i", net.normal, du[net.a] - np.where(net.b[:, None] >= 0, du[net.b], 0))
+    change = -(net.kn * (np.maximum(alpha, 0) - np.maximum(net.overlap, 0)))[:, None] * net.normal
+    out = force.copy()
+    np.add.at(out, net.a, change)
+    pair = net.b >= 0
+    np.add.at(out, net.b[pair], -change[pair])
+    return out
+
+
+def test_chain_matches_hand_solution():
+    p = 0.3 * KN * D0
+    net, force = chain(p)
+    sol = solve(net, force)
+    assert sol.status == "converged"
+    # K = kn·tridiag(-1, 2, -1): u = K⁻¹ [0, P, 0] = P/kn · [1/2, 1, 1/2]
+    np.testing.assert_allclose(sol.du[:, 0], p / KN * np.array([0.5, 1.0, 0.5]), rtol=1e-12)
+    np.testing.assert_array_equal(sol.du[:, 1:], 0.0)
+    np.testing.assert_allclose(residual(net, force, sol.du), 0.0, atol=1e-12 * p)
+
+
+def test_chain_opens_contacts_without_tension():
+    """P = 3 kn δ0 opens wall–0 and 0–1; then f12 = f2w = P: u2 = P/kn − δ0, u1 = 2P/kn − 2δ0,
+    and ball 0 floats with no force between the wall and ball 1."""
+    p = 3 * KN * D0
+    net, force = chain(p)
+    sol = solve(net, force)
+    assert sol.status == "converged"
+    np.testing.assert_allclose(sol.du[1:, 0], [2 * p / KN - 2 * D0, p / KN - D0], rtol=1e-12)
+    assert D0 <= sol.du[0, 0] <= 2 * p / KN - 3 * D0
+    np.testing.assert_allclose(sol.normal_force, [0, p, 0, p], atol=1e-12 * p)
+    np.testing.assert_allclose(residual(net, force, sol.du), 0.0, atol=1e-12 * p)
+
+
+def test_printed_functional_leaves_half_the_load():
+    """The paper's −½ΔTᵀΔU: its minimiser leaves ½T unbalanced; the consistent one leaves 0.
+    Both minimised by scipy's BFGS on the energy alone, independently of the Newton solver."""
+    p = 0.3 * KN * D0
+    net, force = chain(p)
+    scale = p / KN
+    for factor, left in ((1.0, 0.0), (0.5, 0.5)):
+        result = minimize(lambda y: potential(net, force.ravel(), y * scale, load_factor=factor) / (p * scale),
+                          np.zeros(9), method="BFGS", options={"gtol": 1e-12})
+        du = result.x.reshape(3, 3) * scale
+        np.testing.assert_allclose(residual(net, force, du)[1, 0], left * p, atol=1e-6 * p)
+    np.testing.assert_allclose(solve(net, force).du.ravel() / scale, minimize(
+        lambda y: potential(net, force.ravel(), y * scale) / (p * scale), np.zeros(9), method="BFGS",
+        options={"gtol": 1e-12}).x, atol=1e-6)
+
+
+def lattice(nx: int, ny: int, nz: int, kn: float = KN):
+    """Spheres on a cubic lattice in a box of six walls, every overlap D0."""
+    s = 2 * R - D0
+    grid = np.stack(np.meshgrid(np.arange(nx), np.arange(ny), np.arange(nz), indexing="ij"), -1).reshape(-1, 3)
+    x = (R - D0) + s * grid
+    index = {tuple(g): k for k, g in enumerate(grid.tolist())}
+    pairs, walls, points = [], [], []
+    for k, g in enumerate(grid.tolist()):
+        for axis, size in enumerate((nx, ny, nz)):
+            up = list(g)
+            up[axis] += 1
+            if up[axis] < size:
+                pairs.append([k, index[tuple(up)]])
+            for side, touching in ((0.0, g[axis] == 0), (x[k, axis] + R - D0, g[axis] == size - 1)):
+                if touching:
+                    point = x[k].copy()
+                    point[axis] = side
+                    walls.append(k)
+                    points.append(point)
+    net = network_from_contacts(np.full(len(x), R), x, pairs, np.full(len(pairs), D0), walls, points,
+                                np.full(len(walls), D0), kn, kn)
+    return net, grid
+
+
+def test_cubic_lattice_under_uniform_load():
+    """Each column is n springs-plus-one in series under a uniform load F per ball:
+    u_k = −F/kn · (k + 1)(n − k)/2 along x; nothing moves sideways."""
+    nx = 5
+    net, grid = lattice(nx, 3, 4)
+    f = 0.1 * KN * D0
+    force = np.zeros((net.n, 3))
+    force[:, 0] = -f
+    for solver in ("direct", "cg"):
+        sol = solve(net, force, settings=Settings(linear_solver=solver))
+        k = grid[:, 0]
+        expected = -f / KN * (k + 1) * (nx - k) / 2
+        np.testing.assert_allclose(sol.du[:, 0], expected, rtol=1e-9)
+        np.testing.assert_allclose(sol.du[:, 1:], 0.0, atol=1e-12 * f / KN)
+        assert sol.model_ratio <= 1e-11
+
+
+def test_wall_motion_is_a_prescribed_displacement():
+    """Moving the right wall by −w into the chain is the same as loading: u = w·[1/4, 1/2, 3/4]."""
+    net, force = chain(0.0)
+    w = 0.2 * D0
+    net.wall_motion = np.zeros((net.m, 3))
+    net.wall_motion[3] = [-w, 0, 0]
+    sol = solve(net, force)
+    np.testing.assert_allclose(sol.du[:, 0], -w * np.array([0.25, 0.5, 0.75]), rtol=1e-12)
+    np.testing.assert_allclose(sol.normal_force, KN * (D0 + w / 4), rtol=1e-12)
+
+
+def pressed_ball(kt: float, friction: float = 0.5):
+    """One ball pressed between a bottom wall (x = 0) and a top wall (x = 2R − 2δ0)."""
+    x = np.array([[R - D0, 0.0, 0.0]])
+    return network_from_contacts(np.array([R]), x, np.zeros((0, 2)), [], [0, 0],
+                                 [[0, 0, 0], [2 * R - 2 * D0, 0, 0]], [D0, D0], KN, kt,
+                                 friction=friction, wall_friction=friction)
+
+
+def test_eq31_sheared_ball_translates_and_twisted_ball_rotates():
+    """Force F_y: both contact points stick, u_y = F/(2 kt), no rotation.
+    Torque M_z: u = 0, θ_z = M/(2 kt R²)."""
+    kt = 0.4 * KN
+    net = pressed_ball(kt)
+    f = 0.01 * KN * D0
+    sol = solve(net, [[0, f, 0]], [[0, 0, 0]], Settings(rotations=True))
+    np.testing.assert_allclose(sol.du[0], [0, f / (2 * kt), 0], atol=1e-12 * f / kt)
+    np.testing.assert_allclose(sol.dtheta[0], 0.0, atol=1e-12 * f / (kt * R))
+    m = f * R
+    sol = solve(net, [[0, 0, 0]], [[0, 0, m]], Settings(rotations=True))
+    np.testing.assert_allclose(sol.du[0], 0.0, atol=1e-12 * f / kt)
+    np.testing.assert_allclose(sol.dtheta[0], [0, 0, m / (2 * kt * R ** 2)], rtol=1e-12)
+    assert sol.slipping == 0
+
+
+def test_eq31_detects_coulomb_sliding():
+    """F_y above μ·(N_bottom + N_top): both contacts slide, the ball cannot be held sideways."""
+    net = pressed_ball(0.4 * KN, friction=0.1)
+    f = 0.5 * KN * D0
+    sol = solve(net, [[0, f, 0]], [[0, 0, 0]], Settings(rotations=True))
+    assert sol.slipping == 2
+    assert np.all(np.isfinite(sol.du)) and np.all(np.isfinite(sol.dtheta))
+
+
+@pytest.mark.parametrize("kn", [1e3, 1e5, 1e7, 1e9])
+@pytest.mark.parametrize("rotations", [False, True])
+def test_stiffness_range(kn, rotations):
+    """kn from 1e3 to 1e9 N/m, loads a fixed fraction of kn·δ0: converges to the same shape."""
+    net, grid = lattice(4, 3, 3, kn=kn)
+    force = np.zeros((net.n, 3))
+    force[:, 0] = -0.05 * kn * D0
+    force[:, 1] = 0.01 * kn * D0 * np.sin(np.arange(net.n))
+    sol = solve(net, force, np.zeros((net.n, 3)), Settings(rotations=rotations))
+    assert sol.status == "converged", sol.message
+    assert sol.model_ratio <= 1e-11
+    reference = solve(lattice(4, 3, 3, kn=1e5)[0], force * 1e5 / kn, np.zeros((net.n, 3)),
+                      Settings(rotations=rotations))
+    np.testing.assert_allclose(sol.du, reference.du, atol=1e-9 * D0)
+
+
+@pytest.mark.parametrize("kn", [1e3, 1e9])
+def test_load_on_a_mechanism_stops_with_a_message(kn):
+    """A soft lattice under a load far beyond kn·δ0: contacts open and balls slide sideways
+    with nothing to stop them; the solver stops with a message, finite, moves bounded."""
+    net, _ = lattice(4, 3, 3, kn=kn)
+    force = np.zeros((net.n, 3))
+    force[:, 0] = -0.05
+    force[:, 1] = 0.01 * np.sin(np.arange(net.n))
+    sol = solve(net, force)
+    assert sol.status in ("converged", "mechanism")
+    assert sol.status == "converged" or "no contact resists" in sol.message
+    assert np.all(np.isfinite(sol.du))
+    assert np.abs(sol.du).max() <= Settings().max_step * R * Settings().max_newton
+
+
+@pytest.mark.parametrize("ratio", [0.1, 10.0])
+def test_kn_over_kt_extremes(ratio):
+    net, _ = lattice(4, 3, 3)
+    net.kt = net.kn / ratio
+    force = np.random.default_rng(1).normal(scale=0.02 * KN * D0, size=(net.n, 3))
+    torque = np.random.default_rng(2).normal(scale=0.02 * KN * D0 * R, size=(net.n, 3))
+    net.friction[:] = 10.0
+    sol = solve(net, force, torque, Settings(rotations=True))
+    assert sol.status == "converged"
+    assert sol.model_ratio <= 1e-11 and sol.slipping == 0
+
+
+def test_one_ball_and_two_balls():
+    net = pressed_ball(KN)
+    sol = solve(net, [[-0.1 * KN * D0, 0, 0]])
+    np.testing.assert_allclose(sol.du[0, 0], -0.1 * D0 / 2, rtol=1e-12)
+    two = network_from_contacts(np.full(2, R), np.array([[R - D0, 0, 0], [3 * R - 2 * D0, 0, 0]]),
+                                [[0, 1]], [D0], [0], [[0, 0, 0]], [D0], KN, KN)
+    sol = solve(two, [[0, 0, 0], [-0.1 * KN * D0, 0, 0]])
+    np.testing.assert_allclose(sol.du[:, 0], [-0.1 * D0, -0.2 * D0], rtol=1e-12)
+
+
+def test_all_rattlers_and_zero_contacts():
+    """Balls touching nothing cannot be held: all are pinned, nothing moves, no NaN."""
+    x = np.array([[0, 0, 0], [5 * R, 0, 0], [0, 5 * R, 0]], dtype=float)
+    net = network_from_contacts(np.full(3, R), x, np.zeros((0, 2)), [], [], np.zeros((0, 3)), [], KN, KN)
+    gravity = np.tile([-1e-4, 0, 0], (3, 1))
+    for rotations in (False, True):
+        sol = solve(net, gravity, np.zeros((3, 3)), Settings(rotations=rotations))
+        assert sol.status == "held" and len(sol.pinned) == 3
+        np.testing.assert_array_equal(sol.du, 0.0)
+    empty = network_from_contacts(np.zeros(0), np.zeros((0, 3)), np.zeros((0, 2)), [], [], np.zeros((0, 3)),
+                                  [], KN, KN)
+    assert solve(empty, np.zeros((0, 3))).status == "converged"
+
+
+def test_coincident_centres_are_held_not_nan():
+    x = np.array([[R - D0, 0, 0], [R - D0, 0, 0], [3 * R - 2 * D0, 0, 0]])
+    net = network_from_contacts(np.full(3, R), x, [[0, 1], [1, 2]], [2 * R, D0], [0], [[0, 0, 0]], [D0], KN, KN)
+    assert list(net.undefined) == [0, 1]
+    sol = solve(net, np.tile([-0.01 * KN * D0, 0, 0], (3, 1)))
+    assert np.all(np.isfinite(sol.du))
+    assert {0, 1} <= set(sol.pinned.tolist())
+
+
+def test_large_overlap_forty_percent_of_radius():
+    global D0
+    saved, D0 = D0, 0.4 * R
+    try:
+        p = 0.3 * KN * D0
+        net, force = chain(p)
+        sol = solve(net, force)
+        np.testing.assert_allclose(sol.du[:, 0], p / KN * np.array([0.5, 1.0, 0.5]), rtol=1e-12)
+    finally:
+        D0 = saved
+
+
+def test_bad_input_is_refused():
+    net, force = chain(1.0)
+    force[0, 0] = np.nan
+    with pytest.raises(EquilibriumError, match="non-finite"):
+        solve(net, force)
