@@ -205,6 +205,19 @@ class Dem:
     def set_velocities(self, v: np.ndarray):
         self.lmp.scatter("v", v)
 
+    def angular_velocities(self) -> np.ndarray:
+        return self.lmp.gather("omega", 3)
+
+    def set_angular_velocities(self, w: np.ndarray):
+        self.lmp.scatter("omega", w)
+
+    def torques(self) -> np.ndarray:
+        """Net torque on each particle ordered by id, shape (natoms, 3) (N m), as of the last run."""
+        return self.lmp.gather("torque", 3)
+
+    def masses(self) -> np.ndarray:
+        return self.lmp.gather("rmass", 1)[:, 0]
+
     def net_forces(self) -> np.ndarray:
         """Net force on each particle ordered by id, shape (natoms, 3) (N), as of the last run."""
         return self.lmp.gather("f", 3)

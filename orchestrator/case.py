@@ -165,8 +165,14 @@ class Load(Section):
 
 
 class Accelerator(Section):
+    """Static solves once the contact network stops changing (orchestrator.accelerator)."""
     mode: Literal["off", "eq3.2", "eq3.1"] = "off"
     tolerance: float = Field(1e-4, gt=0, lt=1)
+    window: int = Field(200, ge=4, le=10_000_000)
+    trigger_fraction: float = Field(0.0, ge=0, le=0.1)
+    max_pushes: int = Field(8, ge=1, le=1000)
+    linear_solver: Literal["direct", "cg"] = "direct"
+    write_history: bool = True
 
 
 class Output(Section):
@@ -201,8 +207,9 @@ class Case(BaseModel):
         if load.stroke >= 0.5 * tube.straight_length:
             raise ValueError(f"load.stroke = {load.stroke * 1e3:g} mm: must be less than half the "
                              f"straight_length ({tube.straight_length * 500:g} mm)")
-        if v["accelerator"].mode != "off":
-            raise ValueError(f"accelerator.mode = \"{v['accelerator'].mode}\": not available yet; allowed: \"off\"")
+        if v["accelerator"].mode == "eq3.1" and not p.frictional:
+            raise ValueError("accelerator.mode = \"eq3.1\": tangential springs and rotations need friction > 0; "
+                             "a frictionless case uses \"eq3.2\"")
         if tube.bend_angle > 0:
             raise ValueError(f"tube.bend_angle > 0: the {v['scene']} scene needs a straight tube (bend_angle = 0)")
         return v

@@ -35,7 +35,7 @@ from orchestrator.network import Network, skew
 
 RANK_TOLERANCE = 1e-8   # a particle's own stiffness block with λmin < this·λmax is singular
 CG_MAX_ITERATIONS = 5000
-CAPPED_STEPS = 3        # this many Newton steps in a row cut to max_step: a mechanism
+UNSTABLE_LIMIT = 0.1    # more than this fraction of balls unstable: the whole network is a mechanism
 
 
 class EquilibriumError(RuntimeError):
@@ -48,7 +48,7 @@ class Settings:
     linear_solver: str = "direct"     # "direct" (SuperLU, reused) or "cg" (block-Jacobi CG)
     tolerance: float = 1e-11          # model ratio: mean |residual| / mean contact force
     max_newton: int = 60
-    max_step: float = 0.25            # largest centre move per Newton step, fraction of R
+    max_step: float = 2.0             # largest centre move per Newton step, fraction of R
     coulomb_passes: int = 5
     cg_tolerance: float = 1e-12
 
@@ -66,6 +66,7 @@ class Solution:
     model_ratio: float = 0.0          # the model's own unbalanced ratio at the solution
     pinned: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # fully held particles
     held_dofs: int = 0                # dofs held fixed (no stiffness of their own)
+    unstable: int = 0                 # balls held because the linear model lets them run away
     open_contacts: int = 0            # contacts in the network that end with no force
     slipping: int = 0                 # contacts at the Coulomb limit
     coulomb_passes: int = 0
@@ -230,10 +231,13 @@ def _model_ratio(grad: np.ndarray, free: np.ndarray, normal_force: np.ndarray, r
 
 
 def _newton(p: _Problem, x: np.ndarray, settings: Settings, linear: _LinearSolver, sol: Solution) -> np.ndarray:
+    """Semismooth Newton on Ψ. A ball whose step exceeds max_step·R (a rotation, max_step
+    rad) has a contact arrangement the linear model cannot hold (e.g. three nearly
+    coplanar contacts: a buckler); it is held from then on and counted as unstable."""
     net, n = p.net, p.net.n
-    # A centre moves at most max_step·R per step, a rotation at most max_step rad.
     limit = settings.max_step * np.concatenate([net.radius, np.ones(n if settings.rotations else 0)])
-    previous, capped = None, 0
+    unstable = np.zeros(len(limit), dtype=bool)
+    previous = None
     for _ in range(settings.max_newton):
         gap = p.gap(x)
         active = gap > 0
@@ -241,11 +245,12 @@ def _newton(p: _Problem, x: np.ndarray, settings: Settings, linear: _LinearSolve
             sol.active_set_changes += int(np.count_nonzero(active != previous))
         previous = active
         h = p.hessian(active)
-        free = ~_held_dofs(h, net, active, settings.rotations)
+        free = ~(_held_dofs(h, net, active, settings.rotations) | np.repeat(unstable, 3))
         grad = p.gradient(x)
         sol.model_ratio = _model_ratio(grad, free, net.kn * np.maximum(gap, 0.0), net.radius)
         sol.pinned = np.flatnonzero(~free[:3 * n].reshape(n, 3).any(axis=1))
         sol.held_dofs = int(np.count_nonzero(~free))
+        sol.unstable = int(np.count_nonzero(unstable[:n] | (unstable[n:] if settings.rotations else False)))
         if not free.any():
             sol.status = "held"
             return x
@@ -263,14 +268,15 @@ def _newton(p: _Problem, x: np.ndarray, settings: Settings, linear: _LinearSolve
             sol.status, sol.message = "mechanism", f"{e}: the load drives a motion no contact resists"
             return x
         move = np.linalg.norm(dx.reshape(-1, 3), axis=1)
-        scale = min(1.0, float(np.min(limit / np.maximum(move, 1e-300)))) if np.all(np.isfinite(dx)) else 0.0
-        capped = capped + 1 if scale < 1.0 else 0
-        if capped >= CAPPED_STEPS or scale == 0.0:
-            sol.status = "mechanism"
-            sol.message = (f"{CAPPED_STEPS} Newton steps in a row moved a ball by more than "
-                           f"{settings.max_step:g} R: the load drives a motion no contact resists")
-            return x
-        dx *= scale
+        too_far = ~(move <= limit)
+        if too_far.any():
+            unstable |= too_far
+            if np.count_nonzero(unstable) > max(10, UNSTABLE_LIMIT * len(limit)):
+                sol.status = "mechanism"
+                sol.message = (f"{np.count_nonzero(unstable)} balls would move more than {settings.max_step:g} R "
+                               "in one step: the load drives a motion no contact resists")
+                return x
+            continue
         e0, slope = p.energy(x), float(np.dot(grad, dx))
         t = 1.0
         while p.energy(x + t * dx) > e0 + 1e-4 * t * slope + 1e-15 * abs(e0):
@@ -303,6 +309,8 @@ def solve(net: Network, force: np.ndarray, torque: np.ndarray | None = None,
         if rot and net.m:
             x = _coulomb(p, x, settings, linear, sol)
     sol.factorisations, sol.linear_iterations = linear.factorisations, linear.iterations
+    if net.m:
+        x[:3 * n] = shorten_freed(net, x[:3 * n].reshape(n, 3)).ravel()
     sol.du = x[:3 * n].reshape(n, 3)
     if rot:
         sol.dtheta = x[3 * n:].reshape(n, 3)
@@ -310,6 +318,36 @@ def solve(net: Network, force: np.ndarray, torque: np.ndarray | None = None,
     sol.open_contacts = int(np.count_nonzero(sol.normal_force == 0))
     sol.solve_time_s = time.perf_counter() - t0
     return sol
+
+
+def shorten_freed(net: Network, du: np.ndarray) -> np.ndarray:
+    """Balls that the solve frees (all their contacts open, no force on them) moved along
+    their Newton direction, which the linear model leaves unbounded. Each is moved only
+    the fraction of it that opens its last contact; the equilibrium is unchanged."""
+    du = du.copy()
+    gap = net.shifted_overlap() + net.normal_operator() @ du.ravel()
+    touched = np.zeros(net.n, dtype=bool)
+    touched[net.a] = True
+    touched[net.b[net.b >= 0]] = True
+    closed = np.zeros(net.n, dtype=bool)
+    closed[net.a[gap > 0]] = True
+    closed[net.b[(gap > 0) & (net.b >= 0)]] = True
+    freed = touched & ~closed & np.any(du != 0, axis=1)
+    freed[net.b[(net.b >= 0) & freed[net.a]]] = False   # pairs of freed balls keep their full move
+    freed[net.a[(net.b >= 0) & freed[np.maximum(net.b, 0)]]] = False
+    for side, other, sign in ((net.a, net.b, 1.0), (net.b, net.a, -1.0)):
+        c = (side >= 0) & freed[np.maximum(side, 0)]
+        if not c.any():
+            continue
+        # α(t) = α − nᵀΔw + sign·nᵀ(t Δu_ball) − sign·nᵀΔu_other ≤ 0  ⇒  t ≥ t_c
+        move = sign * np.einsum("ij,ij->i", net.normal[c], du[side[c]])
+        rest = gap[c] - move
+        need = np.where(move < 0, np.clip(rest / np.maximum(-move, 1e-300), 0.0, 1.0), 0.0)
+        t = np.zeros(net.n)
+        np.maximum.at(t, side[c], need)
+        balls = np.unique(side[c])
+        du[balls] *= t[balls, None]
+    return du
 
 
 def trial_tangential_force(p: _Problem, x: np.ndarray) -> np.ndarray:

@@ -39,20 +39,26 @@ class History:
         with h5py.File(self.path, "w"):
             pass
 
-    def append(self, row: dict, **constants):
+    def append(self, row: dict, group: str = "/", **constants):
+        """Append one row (numbers, arrays or strings) to the datasets of ``group``."""
         with h5py.File(self.path, "a") as f:
+            g = f.require_group(group)
             for key, value in constants.items():
-                if key not in f:
-                    f[key] = value
+                if key not in g:
+                    g[key] = value
             for key, value in row.items():
-                value = np.asarray(value, dtype=float)
-                if key not in f:
-                    f.create_dataset(key, shape=(0,) + value.shape, maxshape=(None,) + value.shape)
-                d = f[key]
+                text = isinstance(value, str)
+                value = value if text else np.asarray(value, dtype=float)
+                if key not in g:
+                    shape = () if text else value.shape
+                    g.create_dataset(key, shape=(0,) + shape, maxshape=(None,) + shape,
+                                     dtype=h5py.string_dtype() if text else float)
+                d = g[key]
                 d.resize(d.shape[0] + 1, axis=0)
                 d[-1] = value
 
 
-def read_history(path: Path) -> dict[str, np.ndarray]:
+def read_history(path: Path, group: str = "/") -> dict[str, np.ndarray]:
     with h5py.File(path, "r") as f:
-        return {k: f[k][()] for k in f}
+        g = f[group]
+        return {k: g[k][()] for k in g if isinstance(g[k], h5py.Dataset)}

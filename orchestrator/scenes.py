@@ -17,6 +17,7 @@ from mpi4py import MPI
 from adapters.dem import Dem, WallContacts, unbalanced_ratio
 from adapters.liggghts import Liggghts
 from meshes.tube import Centreline, disc, tube_wall
+from orchestrator.accelerator import Accelerator, AcceleratorSettings, Material
 from orchestrator.case import Case
 from orchestrator.output import History, write_json
 from orchestrator.packing import random_cylinder_packing
@@ -24,6 +25,14 @@ from orchestrator.packing import random_cylinder_packing
 INSERT_FRACTION = 0.3    # volume fraction at which the shrunk balls are placed
 GROW_STAGES = 40         # diameter growth in this many equal steps
 GROW_STEPS = 60          # LIGGGHTS steps per growth stage
+
+
+ACCELERATOR_MODELS = {
+    "off": "off (LIGGGHTS dynamics only)",
+    "eq3.2": "eq. 3.2: normal springs, translations; tangential forces held at their LIGGGHTS values",
+    "eq3.1": "eq. 3.1: normal and tangential springs (stick, Coulomb outer iteration), translations "
+             "and rotations; tangential increments written into LIGGGHTS' history",
+}
 
 
 def model_block(case: Case) -> dict:
@@ -40,7 +49,7 @@ def model_block(case: Case) -> dict:
         "walls": "rigid meshes (tube bore, bottom cap, piston)",
         "fem": "none (rigid tube)",
         "plasticity": "none",
-        "accelerator": case.accelerator.mode,
+        "accelerator": ACCELERATOR_MODELS[case.accelerator.mode],
         "timestep_s": case.timestep,
         "critical_timestep_s": p.critical_timestep(),
     }
@@ -57,6 +66,7 @@ class DemScene:
         self.increments_done = 0
         self.ratio = float("nan")
         self.dem: Dem | None = None
+        self.accelerator: Accelerator | None = None
 
     def say(self, text: str):
         if self.root:
@@ -77,19 +87,41 @@ class DemScene:
         zeta = case.dem.damping
         margin = 2 * p.diameter
         ri = tube.bore_radius
+        gamma, gamma_wall = 2 * zeta * math.sqrt(2 * kn / p.mass), 2 * zeta * math.sqrt(kn / p.mass)
         self.dem.run_template(
             "setup.in", processors="* * *",
             xlo=-margin, xhi=tube.straight_length + margin, ylo=-ri - margin, yhi=ri + margin,
             zlo=-ri - margin, zhi=ri + margin, skin=0.2 * p.diameter, kn=kn, kt=kt,
-            gamman=2 * zeta * math.sqrt(2 * kn / p.mass), gamman_wall=2 * zeta * math.sqrt(kn / p.mass),
+            gamman=gamma, gamman_wall=gamma_wall,
             mu=p.friction, mu_wall=p.wall_friction, timestep=case.timestep, gravity=case.dem.gravity,
             thermo=case.dem.check_every)
         if case.dem.viscous_damping > 0:
-            self.dem.lmp.command(f"fix viscous all viscous {case.dem.viscous_damping * p.mass}")
+            self.dem.lmp.command(f"fix viscous all viscous {case.dem.viscous_damping * p.mass!r}")
+        if case.accelerator.mode != "off":
+            self.start_accelerator(gamma, gamma_wall)
         self.dem.define_pair_computes()
         self.dem.set_walls(walls)
         self.fill()
         self.settle("settle")
+
+    def damping_commands(self, gamma: float, gamma_wall: float) -> str:
+        """LIGGGHTS commands setting the contact damping coefficients (pair, wall) (1/s)."""
+        return "\n".join(f"fix m_{k} all property/global {name} peratomtypepair 2 {gamma!r} {gamma_wall!r} "
+                         f"{gamma_wall!r} {gamma_wall!r}" for k, name in (("gn", "gamman"), ("gt", "gammat")))
+
+    def start_accelerator(self, gamma: float, gamma_wall: float):
+        """The accelerator, with the commands that switch all damping off and on again."""
+        case, p, a = self.case, self.case.particles, self.case.accelerator
+        kn, kt = p.stiffness()
+        quiet, loud = self.damping_commands(0.0, 0.0), self.damping_commands(gamma, gamma_wall)
+        if case.dem.viscous_damping > 0:
+            quiet += "\nunfix viscous"
+            loud += f"\nfix viscous all viscous {case.dem.viscous_damping * p.mass!r}"
+        self.accelerator = Accelerator(
+            self.dem, Material(kn, kt, p.friction, p.wall_friction),
+            AcceleratorSettings(a.mode, a.tolerance, a.window, a.trigger_fraction, a.max_pushes, a.linear_solver,
+                                a.write_history),
+            case.timestep, quiet=quiet, loud=loud, say=self.say)
 
     def write_walls(self) -> dict[str, Path]:
         """Tube bore, bottom cap and piston as STL files in the run folder."""
@@ -141,6 +173,8 @@ class DemScene:
         """Run until the unbalanced ratio is below ``dem.settle_tolerance`` (after ``min_time``)."""
         case = self.case
         max_time = case.dem.max_settle_time if max_time is None else max_time
+        if self.accelerator is not None:
+            return self.accelerated_settle(label, max_time)
         steps = case.dem.check_every
         t = 0.0
         while True:
@@ -160,6 +194,21 @@ class DemScene:
                          f"{case.dem.settle_tolerance:g}")
                 state["converged"] = False
                 return state
+
+    def accelerated_settle(self, label: str, max_time: float) -> dict:
+        """Dynamics and static solves (orchestrator.accelerator) to accelerator.tolerance."""
+        acc = self.accelerator
+        first = len(acc.stages)
+        result = acc.relax(max(1, round(max_time / self.case.timestep)), label)
+        if self.root:
+            for row in acc.stages[first:]:
+                self.history.append({"increment": self.increments_done, **row}, group="accelerator")
+        state = self.measure()
+        self.say(f"{label}: unbalanced ratio {state['ratio']:.3e} after {result['steps']} LIGGGHTS steps "
+                 f"and {sum(r['kind'] == 'solve' for r in acc.stages[first:])} solves"
+                 + ("" if result["converged"] else f", above tolerance {acc.settings.tolerance:g}"))
+        state["converged"] = result["converged"]
+        return state
 
     # --- increments --------------------------------------------------------------
 

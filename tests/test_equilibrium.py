@@ -55,7 +55,7 @@ def test_chain_opens_contacts_without_tension():
     sol = solve(net, force)
     assert sol.status == "converged"
     np.testing.assert_allclose(sol.du[1:, 0], [2 * p / KN - 2 * D0, p / KN - D0], rtol=1e-12)
-    assert D0 <= sol.du[0, 0] <= 2 * p / KN - 3 * D0
+    np.testing.assert_allclose(sol.du[0, 0], D0, rtol=1e-12)   # moved just far enough to be free
     np.testing.assert_allclose(sol.normal_force, [0, p, 0, p], atol=1e-12 * p)
     np.testing.assert_allclose(residual(net, force, sol.du), 0.0, atol=1e-12 * p)
 

@@ -1,0 +1,211 @@
+"""The equilibrium accelerator: LIGGGHTS dynamics until the contact network stops
+changing, then the static equilibrium of that network, pushed back and verified.
+
+One relaxation (:meth:`Accelerator.relax`) alternates
+
+1. *dynamics*: LIGGGHTS steps, the contact set compared every ``window / CHECKS`` steps;
+2. once no contact was created or broken over ``window`` steps (the paper's trigger),
+   *solves*: velocities zeroed, contacts pulled (``run 0``), the incremental potential
+   minimised (:mod:`orchestrator.equilibrium`, eq. 3.2 or 3.1), positions pushed back,
+   and LIGGGHTS' own recomputed forces (another ``run 0``) give the unbalanced ratio.
+   Solves repeat (the geometry is linearised) until the ratio is below the tolerance,
+   the contact set changes (back to 1.) or a solve stops making progress.
+
+Unbalanced ratio: YADE's ``unbalancedForce``, the mean over particles of |net force|
+over the mean |contact force| (pair and wall contacts) (:func:`adapters.dem.unbalanced_ratio`).
+
+Tangential history. LIGGGHTS keeps each contact's tangential spring as a history
+vector, updated only by time steps. eq. 3.2 moves the centres directly: the history,
+and so every tangential force, stays as it was; eq. 3.2 treats those forces as part of
+the fixed load, so this is consistent. eq. 3.1 changes the tangential springs: the
+move is written as one LIGGGHTS step with velocities Δu/Δt and spins Δθ/Δt (minus the
+half-kick of the present forces), contact damping switched off for that step, so that
+LIGGGHTS updates every history by exactly the relative tangential displacement and
+applies its own Coulomb limit. ``write_history = False`` skips this (centres moved
+directly, history frozen) to measure its effect.
+Units: SI.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from adapters.dem import Dem, PairContacts, WallContacts, unbalanced_ratio
+from orchestrator.equilibrium import EquilibriumError, Settings, Solution, solve
+from orchestrator.network import Network, network_from_contacts
+
+CHECKS = 4            # contact-set comparisons per trigger window
+INERTIA = 0.4         # solid sphere: I = 0.4 m R²
+NAN = float("nan")
+# Every stage row has these fields (a dynamics check leaves the solver's at their defaults).
+STAGE_FIELDS = {"kind": "", "status": "", "message": "", "steps": 0, "contacts": 0,
+                "ratio_before": NAN, "ratio_after": NAN, "network_changed": False,
+                "contacts_created": 0, "contacts_broken": 0, "newton_iterations": 0,
+                "active_set_changes": 0, "factorisations": 0, "cg_iterations": 0, "pinned": 0,
+                "held_dofs": 0, "slipping": 0, "open_contacts": 0, "solve_time_s": 0.0,
+                "model_ratio": NAN, "max_move_m": 0.0, "wall_time_s": 0.0, "elapsed_s": 0.0}
+
+
+@dataclass
+class Material:
+    kn: float
+    kt: float
+    friction: float
+    wall_friction: float
+
+
+@dataclass
+class AcceleratorSettings:
+    mode: str = "eq3.2"               # "eq3.2" (normal springs, translations) or "eq3.1"
+    tolerance: float = 1e-4           # target unbalanced ratio in LIGGGHTS
+    window: int = 200                 # LIGGGHTS steps with an unchanged contact set before a solve
+    trigger_fraction: float = 0.0     # contacts created or broken per check still counted as unchanged
+    max_pushes: int = 8               # solves in a row without dynamics in between
+    linear_solver: str = "direct"
+    write_history: bool = True        # eq. 3.1: write the tangential increments into LIGGGHTS
+
+
+@dataclass
+class Pulled:
+    """The state a solve starts from: particles at rest, LIGGGHTS' forces for it."""
+    x: np.ndarray
+    force: np.ndarray
+    torque: np.ndarray
+    network: Network
+    keys: frozenset
+    ratio: float
+
+
+def contact_keys(pairs: PairContacts, walls: WallContacts) -> frozenset:
+    """The contact set: (i, j) per pair, (particle, −1 − mesh) per particle–wall contact."""
+    return frozenset(zip(pairs.i.tolist(), pairs.j.tolist())) | frozenset(
+        zip(walls.particle.tolist(), (-1 - walls.mesh).tolist()))
+
+
+class Accelerator:
+    """Relaxation of a LIGGGHTS packing, accelerated by static solves.
+
+    ``quiet`` and ``loud`` are LIGGGHTS commands that switch the contact damping (and any
+    ``fix viscous``) off and back on, for eq. 3.1's history step."""
+
+    def __init__(self, dem: Dem, material: Material, settings: AcceleratorSettings, timestep: float,
+                 quiet: str = "", loud: str = "", say=print):
+        self.dem, self.material, self.settings = dem, material, settings
+        self.timestep, self.quiet, self.loud, self.say = timestep, quiet, loud, say
+        self.stages: list[dict] = []     # one row per dynamics check or solve
+        self.t0 = time.perf_counter()
+
+    # --- one solve -----------------------------------------------------------------
+
+    def pull(self) -> Pulled:
+        dem, mat = self.dem, self.material
+        n = dem.lmp.natoms
+        dem.set_velocities(np.zeros((n, 3)))
+        dem.set_angular_velocities(np.zeros((n, 3)))
+        pairs, walls = dem.contacts()
+        x, force, torque = dem.positions(), dem.net_forces(), dem.torques()
+        net = network_from_contacts(
+            dem.radii(), x, np.c_[pairs.i - 1, pairs.j - 1], pairs.overlap, walls.particle - 1,
+            walls.point, walls.overlap, mat.kn, mat.kt, mat.friction, mat.wall_friction,
+            pairs.force_tangential, walls.force_tangential)
+        return Pulled(x, force, torque, net, contact_keys(pairs, walls),
+                      unbalanced_ratio(force, [pairs.force, walls.force]))
+
+    def push(self, state: Pulled, sol: Solution):
+        """Move the particles by the solution (see the module docstring on history)."""
+        dem, dt = self.dem, self.timestep
+        if self.settings.mode == "eq3.2" or not self.settings.write_history:
+            dem.set_positions(state.x + sol.du)
+            return
+        mass = dem.masses()[:, None]
+        inertia = INERTIA * mass * state.network.radius[:, None] ** 2
+        dem.lmp.commands(self.quiet)
+        dem.set_velocities(sol.du / dt - 0.5 * dt * state.force / mass)
+        dem.set_angular_velocities(sol.dtheta / dt - 0.5 * dt * state.torque / inertia)
+        dem.run(1)
+        dem.lmp.commands(self.loud)
+        n = dem.lmp.natoms
+        dem.set_velocities(np.zeros((n, 3)))
+        dem.set_angular_velocities(np.zeros((n, 3)))
+
+    def measure(self) -> tuple[float, frozenset]:
+        pairs, walls = self.dem.contacts()
+        return unbalanced_ratio(self.dem.net_forces(), [pairs.force, walls.force]), contact_keys(pairs, walls)
+
+    def solve_once(self) -> tuple[dict, frozenset]:
+        """Pull, solve, push, verify: one stage row and the contact set after it."""
+        t = time.perf_counter()
+        state = self.pull()
+        rotations = self.settings.mode == "eq3.1"
+        row = {"kind": "solve", "ratio_before": state.ratio, "contacts": len(state.keys)}
+        try:
+            sol = solve(state.network, state.force, state.torque,
+                        Settings(rotations=rotations, linear_solver=self.settings.linear_solver))
+        except EquilibriumError as e:
+            row.update(status="error", message=str(e), ratio_after=state.ratio, network_changed=False)
+            return self._stage(row, t), state.keys
+        row.update(status=sol.status, message=sol.message, newton_iterations=sol.newton_iterations,
+                   active_set_changes=sol.active_set_changes, factorisations=sol.factorisations,
+                   cg_iterations=sol.linear_iterations, pinned=len(sol.pinned), held_dofs=sol.held_dofs,
+                   slipping=sol.slipping, open_contacts=sol.open_contacts, solve_time_s=sol.solve_time_s,
+                   model_ratio=sol.model_ratio, max_move_m=float(np.abs(sol.du).max(initial=0.0)))
+        if sol.status != "converged":
+            row.update(ratio_after=state.ratio, network_changed=False)
+            return self._stage(row, t), state.keys
+        self.push(state, sol)
+        ratio, keys = self.measure()
+        row.update(ratio_after=ratio, network_changed=keys != state.keys,
+                   contacts_created=len(keys - state.keys), contacts_broken=len(state.keys - keys))
+        return self._stage(row, t), keys
+
+    def _stage(self, row: dict, t: float) -> dict:
+        row = {**STAGE_FIELDS, **row, "wall_time_s": time.perf_counter() - t,
+               "elapsed_s": time.perf_counter() - self.t0}
+        self.stages.append(row)
+        return row
+
+    # --- the relaxation ----------------------------------------------------------
+
+    def relax(self, max_steps: int, label: str = "relax") -> dict:
+        """Dynamics and solves until the ratio is at most the tolerance or ``max_steps`` pass."""
+        s = self.settings
+        chunk = max(1, s.window // CHECKS)
+        steps = stable = 0
+        ratio, keys = self.measure()
+        while ratio > s.tolerance and steps < max_steps:
+            if stable >= s.window:
+                ratio, keys = self._solves(label, ratio, keys)
+                stable = 0
+                if ratio <= s.tolerance:
+                    break
+            t = time.perf_counter()
+            self.dem.run(chunk)
+            steps += chunk
+            ratio, now = self.measure()
+            changes = len(now ^ keys)
+            stable = stable + chunk if changes <= s.trigger_fraction * len(now) else 0
+            keys = now
+            self._stage({"kind": "dynamics", "steps": chunk, "ratio_after": ratio, "contacts": len(now),
+                         "network_changed": changes > 0, "contacts_created": changes}, t)
+        return {"ratio": ratio, "converged": ratio <= s.tolerance, "steps": steps}
+
+    def _solves(self, label: str, ratio: float, keys: frozenset) -> tuple[float, frozenset]:
+        for _ in range(self.settings.max_pushes):
+            row, keys = self.solve_once()
+            ratio = row["ratio_after"]
+            self.say(f"{label}: {self.settings.mode} solve: ratio {row['ratio_before']:.3e} -> "
+                     f"{ratio:.3e}, {row.get('newton_iterations', 0)} Newton steps, "
+                     f"{row.get('solve_time_s', 0):.2f} s, {row['status']}"
+                     + (", contact set changed" if row["network_changed"] else ""))
+            if row["status"] != "converged":
+                self.say(f"{label}: {row['message']}; back to LIGGGHTS dynamics")
+                break
+            if row["network_changed"] or ratio <= self.settings.tolerance or ratio > 0.5 * row["ratio_before"]:
+                break
+        return ratio, keys
+
+    def settings_block(self) -> dict:
+        return {**asdict(self.settings), "trigger": f"no contact created or broken over {self.settings.window} "
+                "LIGGGHTS steps (compared every {} steps)".format(max(1, self.settings.window // CHECKS))}
