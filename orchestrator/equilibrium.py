@@ -51,6 +51,7 @@ class Settings:
     max_step: float = 2.0             # largest centre move per Newton step, fraction of R
     coulomb_passes: int = 5
     cg_tolerance: float = 1e-12
+    geometric: bool = True            # exact pair geometry (False: the paper's linearised network)
 
 
 @dataclass
@@ -67,6 +68,7 @@ class Solution:
     pinned: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # fully held particles
     held_dofs: int = 0                # dofs held fixed (no stiffness of their own)
     unstable: int = 0                 # balls held because the linear model lets them run away
+    gauss_newton_steps: int = 0       # steps where the exact Hessian gave no descent
     open_contacts: int = 0            # contacts in the network that end with no force
     slipping: int = 0                 # contacts at the Coulomb limit
     coulomb_passes: int = 0
@@ -91,14 +93,21 @@ def potential(net: Network, load: np.ndarray, x: np.ndarray, rotations: bool = F
 
 
 class _Problem:
-    """Ψ, its gradient and generalised Hessian for fixed stick/slip states."""
+    """Ψ, its gradient and Hessian for fixed stick/slip states.
 
-    def __init__(self, net: Network, load: np.ndarray, rotations: bool):
+    With ``geometric`` the pair overlaps follow the exact geometry, α = R_a + R_b − |r|
+    with r = x_b − x_a, so the Hessian carries the geometric stiffness
+    −kn α/|r| (I − n nᵀ) of every closed pair; walls are planar facets, exact as they are."""
+
+    def __init__(self, net: Network, load: np.ndarray, rotations: bool, geometric: bool):
         self.net, self.rotations = net, rotations
         self.bn = net.normal_operator(rotations)
         self.alpha = net.shifted_overlap()
         self.load = load + self.bn.T @ (net.kn * np.maximum(net.overlap, 0.0))
         self.extra = np.zeros_like(load)
+        self.pair = np.flatnonzero(~net.is_wall) if geometric and net.branch is not None else np.zeros(0, int)
+        if len(self.pair):
+            self.reach = net.overlap[self.pair] + np.linalg.norm(net.branch[self.pair], axis=1)
         if rotations:
             self.bt = net.tangential_operator()
             self.gamma0 = net.wall_slip().ravel()
@@ -111,8 +120,22 @@ class _Problem:
         self.tt = (self.bt.T @ sp.diags(kt) @ self.bt).tocsr()
         self.extra = -(self.bt.T @ (slip_force * ~stick[:, None]).ravel())
 
+    def _geometry(self, x):
+        """Overlaps (m,), the normal operator and, for pairs, branch lengths at x."""
+        gap = self.alpha + self.bn @ x
+        if not len(self.pair):
+            return gap, self.bn, None
+        net, n = self.net, self.net.n
+        u = x[:3 * n].reshape(n, 3)
+        r = net.branch[self.pair] + u[net.b[self.pair]] - u[net.a[self.pair]]
+        length = np.linalg.norm(r, axis=1)
+        gap[self.pair] = self.reach - length
+        normal = net.normal.copy()
+        normal[self.pair] = r / length[:, None]
+        return gap, net.normal_operator(self.rotations, normal), (normal[self.pair], length)
+
     def gap(self, x):
-        return self.alpha + self.bn @ x
+        return self._geometry(x)[0]
 
     def energy(self, x) -> float:
         s = np.maximum(self.gap(x), 0.0)
@@ -123,14 +146,37 @@ class _Problem:
         return float(e)
 
     def gradient(self, x) -> np.ndarray:
-        g = self.bn.T @ (self.net.kn * np.maximum(self.gap(x), 0.0)) - self.load - self.extra
+        gap, bn, _ = self._geometry(x)
+        g = bn.T @ (self.net.kn * np.maximum(gap, 0.0)) - self.load - self.extra
         if self.rotations:
             g += self.tt @ x + self.bt.T @ (self.kt_rows * self.gamma0)
         return g
 
-    def hessian(self, active) -> sp.csr_matrix:
-        h = self.bn.T @ sp.diags(self.net.kn * active) @ self.bn
-        return (h + self.tt).tocsr() if self.rotations else h.tocsr()
+    def hessians(self, x, active) -> tuple[sp.csr_matrix, sp.csr_matrix | None]:
+        """(Gauss–Newton Hessian, exact Hessian or None without geometric terms)."""
+        gap, bn, pairs = self._geometry(x)
+        h = bn.T @ sp.diags(self.net.kn * active) @ bn
+        if self.rotations:
+            h = h + self.tt
+        h = h.tocsr()
+        if pairs is None:
+            return h, None
+        normal, length = pairs
+        c = self.pair
+        coef = self.net.kn[c] * np.maximum(gap[c], 0.0) / length
+        block = coef[:, None, None] * (np.eye(3)[None] - normal[:, :, None] * normal[:, None, :])
+        return h, (h - _pair_matrix(self.net.a[c], self.net.b[c], block, h.shape[0])).tocsr()
+
+
+def _pair_matrix(a: np.ndarray, b: np.ndarray, block: np.ndarray, size: int) -> sp.csr_matrix:
+    """Σ_c (e_a − e_b)(e_a − e_b)ᵀ ⊗ block_c over the translational dofs."""
+    k = np.arange(3)
+    rows, cols, data = [], [], []
+    for p, q, sign in ((a, a, 1.0), (b, b, 1.0), (a, b, -1.0), (b, a, -1.0)):
+        rows.append((3 * p[:, None, None] + k[None, :, None] + 0 * k[None, None, :]).ravel())
+        cols.append((3 * q[:, None, None] + 0 * k[None, :, None] + k[None, None, :]).ravel())
+        data.append(sign * block.ravel())
+    return sp.csr_matrix((np.concatenate(data), (np.concatenate(rows), np.concatenate(cols))), shape=(size, size))
 
 
 def _diagonal_blocks(h: sp.csr_matrix) -> np.ndarray:
@@ -230,6 +276,13 @@ def _model_ratio(grad: np.ndarray, free: np.ndarray, normal_force: np.ndarray, r
     return float(size.mean(axis=1).max() / closed.mean())
 
 
+def _restrict(h: sp.csr_matrix, free: np.ndarray) -> sp.csr_matrix:
+    """h on the free dofs; held dofs get the row and column of the identity, so the size
+    and block structure stay and their step is exactly zero."""
+    keep = sp.diags(free.astype(float))
+    return (keep @ h @ keep + sp.diags((~free).astype(float))).tocsr()
+
+
 def _newton(p: _Problem, x: np.ndarray, settings: Settings, linear: _LinearSolver, sol: Solution) -> np.ndarray:
     """Semismooth Newton on Ψ. A ball whose step exceeds max_step·R (a rotation, max_step
     rad) has a contact arrangement the linear model cannot hold (e.g. three nearly
@@ -244,7 +297,7 @@ def _newton(p: _Problem, x: np.ndarray, settings: Settings, linear: _LinearSolve
         if previous is not None:
             sol.active_set_changes += int(np.count_nonzero(active != previous))
         previous = active
-        h = p.hessian(active)
+        h, exact = p.hessians(x, active)
         free = ~(_held_dofs(h, net, active, settings.rotations) | np.repeat(unstable, 3))
         grad = p.gradient(x)
         sol.model_ratio = _model_ratio(grad, free, net.kn * np.maximum(gap, 0.0), net.radius)
@@ -258,15 +311,22 @@ def _newton(p: _Problem, x: np.ndarray, settings: Settings, linear: _LinearSolve
             sol.status = "converged"
             return x
         sol.newton_iterations += 1
-        # Held dofs get the row and column of the identity: the size and block
-        # structure stay, and their step is exactly zero.
-        keep = sp.diags(free.astype(float))
-        h_free = (keep @ h @ keep + sp.diags((~free).astype(float))).tocsr()
-        try:
-            dx = linear.solve(h_free, np.where(free, -grad, 0.0), active.tobytes() + free.tobytes())
-        except Mechanism as e:
-            sol.status, sol.message = "mechanism", f"{e}: the load drives a motion no contact resists"
-            return x
+        rhs = np.where(free, -grad, 0.0)
+        dx = None
+        if exact is not None:   # Newton with geometric stiffness, kept if it descends
+            try:
+                dx = _LinearSolver("direct", 0.0).solve(_restrict(exact, free), rhs, b"")
+            except Mechanism:
+                dx = None
+            if dx is not None and not (np.all(np.isfinite(dx)) and np.dot(grad, dx) < 0):
+                dx = None
+                sol.gauss_newton_steps += 1
+        if dx is None:
+            try:
+                dx = linear.solve(_restrict(h, free), rhs, active.tobytes() + free.tobytes())
+            except Mechanism as e:
+                sol.status, sol.message = "mechanism", f"{e}: the load drives a motion no contact resists"
+                return x
         move = np.linalg.norm(dx.reshape(-1, 3), axis=1)
         too_far = ~(move <= limit)
         if too_far.any():
@@ -278,8 +338,12 @@ def _newton(p: _Problem, x: np.ndarray, settings: Settings, linear: _LinearSolve
                 return x
             continue
         e0, slope = p.energy(x), float(np.dot(grad, dx))
+        size = np.linalg.norm(grad[free])
         t = 1.0
-        while p.energy(x + t * dx) > e0 + 1e-4 * t * slope + 1e-15 * abs(e0):
+        # Armijo on Ψ; near the solution Ψ's change sinks below its rounding, and a
+        # step that lowers the residual is then taken as descent.
+        while p.energy(x + t * dx) > e0 + 1e-4 * t * slope and \
+                np.linalg.norm(p.gradient(x + t * dx)[free]) >= (1 - 1e-4 * t) * size:
             t *= 0.5
             if t < 1e-12:
                 sol.status = "line_search_failed"
@@ -302,7 +366,7 @@ def solve(net: Network, force: np.ndarray, torque: np.ndarray | None = None,
         raise EquilibriumError("non-finite load or overlap in the network")
     sol = Solution(du=np.zeros((n, 3)), dtheta=np.zeros((n, 3)), status="converged")
     linear = _LinearSolver(settings.linear_solver, settings.cg_tolerance)
-    p = _Problem(net, load, rot)
+    p = _Problem(net, load, rot, settings.geometric)
     x = np.zeros(net.dofs(rot))
     if n > 0:
         x = _newton(p, x, settings, linear, sol)

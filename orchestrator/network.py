@@ -45,6 +45,7 @@ class Network:
     tangential_force: np.ndarray | None = None  # (m, 3) present tangential force on a (N)
     friction: np.ndarray | None = None          # (m,) Coulomb coefficient μ
     undefined: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
+    branch: np.ndarray | None = None            # (m, 3) x_b − x_a for pairs (m), for the exact geometry
 
     @property
     def n(self) -> int:
@@ -74,16 +75,18 @@ class Network:
         w = self.wall_motion
         return w - self.normal * np.einsum("ij,ij->i", self.normal, w)[:, None]
 
-    def normal_operator(self, rotations: bool = False) -> sp.csr_matrix:
-        """B_n (m × dofs): Δα = B_n ΔU (the normal rows of the paper's Aᵀ, eq. 2.12)."""
+    def normal_operator(self, rotations: bool = False, normal: np.ndarray | None = None) -> sp.csr_matrix:
+        """B_n (m × dofs): Δα = B_n ΔU (the normal rows of the paper's Aᵀ, eq. 2.12),
+        for the stored normals or for ``normal`` (m, 3)."""
+        normal = self.normal if normal is None else normal
         m, k = self.m, np.arange(3)
         rows = np.repeat(np.arange(m), 3)
         cols = (3 * self.a[:, None] + k).ravel()
-        data = self.normal.ravel()
+        data = normal.ravel()
         pair = ~self.is_wall
         rows = np.concatenate([rows, np.repeat(np.arange(m)[pair], 3)])
         cols = np.concatenate([cols, (3 * self.b[pair][:, None] + k).ravel()])
-        data = np.concatenate([data, -self.normal[pair].ravel()])
+        data = np.concatenate([data, -normal[pair].ravel()])
         return sp.csr_matrix((data, (rows, cols)), shape=(m, self.dofs(rotations)))
 
     def tangential_operator(self) -> sp.csr_matrix:
@@ -149,7 +152,7 @@ def network_from_contacts(radius: np.ndarray, x: np.ndarray, pair_ab: np.ndarray
     return Network(radius=np.asarray(radius, dtype=float), a=a[ok], b=b[ok], normal=normal,
                    overlap=np.concatenate([pair_overlap, wall_overlap])[ok],
                    kn=np.full(m, float(kn))[ok], kt=np.full(m, float(kt))[ok],
-                   tangential_force=tangential[ok], friction=mu[ok], undefined=undefined)
+                   tangential_force=tangential[ok], friction=mu[ok], undefined=undefined, branch=branch[ok])
 
 
 def contact_set(a: np.ndarray, b: np.ndarray) -> set[tuple[int, int]]:

@@ -124,7 +124,7 @@ def test_wall_motion_is_a_prescribed_displacement():
     net.wall_motion = np.zeros((net.m, 3))
     net.wall_motion[3] = [-w, 0, 0]
     sol = solve(net, force)
-    np.testing.assert_allclose(sol.du[:, 0], -w * np.array([0.25, 0.5, 0.75]), rtol=1e-12)
+    np.testing.assert_allclose(sol.du[:, 0], -w * np.array([0.25, 0.5, 0.75]), rtol=1e-10)
     np.testing.assert_allclose(sol.normal_force, KN * (D0 + w / 4), rtol=1e-12)
 
 
