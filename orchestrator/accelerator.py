@@ -44,7 +44,8 @@ STAGE_FIELDS = {"kind": "", "status": "", "message": "", "steps": 0, "contacts":
                 "ratio_before": NAN, "ratio_after": NAN, "network_changed": False,
                 "contacts_created": 0, "contacts_broken": 0, "newton_iterations": 0,
                 "active_set_changes": 0, "factorisations": 0, "cg_iterations": 0, "pinned": 0,
-                "held_dofs": 0, "slipping": 0, "open_contacts": 0, "solve_time_s": 0.0,
+                "held_dofs": 0, "unstable": 0, "slipping": 0, "geometric": False, "reverted": False,
+                "open_contacts": 0, "solve_time_s": 0.0,
                 "model_ratio": NAN, "max_move_m": 0.0, "wall_time_s": 0.0, "elapsed_s": 0.0}
 
 
@@ -65,6 +66,8 @@ class AcceleratorSettings:
     max_pushes: int = 8               # solves in a row without dynamics in between
     linear_solver: str = "direct"
     write_history: bool = True        # eq. 3.1: write the tangential increments into LIGGGHTS
+    geometric: bool = True            # exact pair geometry first (False: the paper's linear network only)
+    max_step: float = 0.1             # a ball the solve would move more than this·R in a step is held
 
 
 @dataclass
@@ -79,8 +82,9 @@ class Pulled:
 
 
 def contact_keys(pairs: PairContacts, walls: WallContacts) -> frozenset:
-    """The contact set: (i, j) per pair, (particle, −1 − mesh) per particle–wall contact."""
-    return frozenset(zip(pairs.i.tolist(), pairs.j.tolist())) | frozenset(
+    """The contact set: (i, j), i < j, per pair (LIGGGHTS lists either order), and
+    (particle, −1 − mesh) per particle–wall contact."""
+    return frozenset(zip(np.minimum(pairs.i, pairs.j).tolist(), np.maximum(pairs.i, pairs.j).tolist())) | frozenset(
         zip(walls.particle.tolist(), (-1 - walls.mesh).tolist()))
 
 
@@ -88,11 +92,12 @@ class Accelerator:
     """Relaxation of a LIGGGHTS packing, accelerated by static solves.
 
     ``quiet`` and ``loud`` are LIGGGHTS commands that switch the contact damping (and any
-    ``fix viscous``) off and back on, for eq. 3.1's history step."""
+    ``fix viscous``) off and back on, for eq. 3.1's history step. ``modes(x, rotations)``
+    returns the container's rigid modes (k, dofs), or None."""
 
     def __init__(self, dem: Dem, material: Material, settings: AcceleratorSettings, timestep: float,
-                 quiet: str = "", loud: str = "", say=print):
-        self.dem, self.material, self.settings = dem, material, settings
+                 quiet: str = "", loud: str = "", say=print, modes=None):
+        self.dem, self.material, self.settings, self.modes = dem, material, settings, modes
         self.timestep, self.quiet, self.loud, self.say = timestep, quiet, loud, say
         self.stages: list[dict] = []     # one row per dynamics check or solve
         self.t0 = time.perf_counter()
@@ -135,30 +140,49 @@ class Accelerator:
         return unbalanced_ratio(self.dem.net_forces(), [pairs.force, walls.force]), contact_keys(pairs, walls)
 
     def solve_once(self) -> tuple[dict, frozenset]:
-        """Pull, solve, push, verify: one stage row and the contact set after it."""
+        """Pull, solve, push, verify: one stage row and the contact set after it.
+
+        A push that LIGGGHTS finds no better than the state before is undone. With the
+        exact geometry first, the paper's linearised network is then tried on the same
+        pulled state."""
         t = time.perf_counter()
         state = self.pull()
-        rotations = self.settings.mode == "eq3.1"
         row = {"kind": "solve", "ratio_before": state.ratio, "contacts": len(state.keys)}
+        for geometric in ((True, False) if self.settings.geometric else (False,)):
+            row, keys = self._attempt(state, geometric, row)
+            if not row["reverted"]:
+                break
+        return self._stage(row, t), keys
+
+    def _attempt(self, state: Pulled, geometric: bool, row: dict) -> tuple[dict, frozenset]:
+        s = self.settings
+        row = {**row, "geometric": geometric, "reverted": False}
         try:
             sol = solve(state.network, state.force, state.torque,
-                        Settings(rotations=rotations, linear_solver=self.settings.linear_solver))
+                        Settings(rotations=s.mode == "eq3.1", linear_solver=s.linear_solver,
+                                 geometric=geometric, max_step=s.max_step), self.rigid_modes(state))
         except EquilibriumError as e:
-            row.update(status="error", message=str(e), ratio_after=state.ratio, network_changed=False)
-            return self._stage(row, t), state.keys
+            return {**row, "status": "error", "message": str(e), "ratio_after": state.ratio}, state.keys
         row.update(status=sol.status, message=sol.message, newton_iterations=sol.newton_iterations,
                    active_set_changes=sol.active_set_changes, factorisations=sol.factorisations,
                    cg_iterations=sol.linear_iterations, pinned=len(sol.pinned), held_dofs=sol.held_dofs,
-                   slipping=sol.slipping, open_contacts=sol.open_contacts, solve_time_s=sol.solve_time_s,
-                   model_ratio=sol.model_ratio, max_move_m=float(np.abs(sol.du).max(initial=0.0)))
+                   unstable=sol.unstable, slipping=sol.slipping, open_contacts=sol.open_contacts,
+                   solve_time_s=row.get("solve_time_s", 0.0) + sol.solve_time_s, model_ratio=sol.model_ratio,
+                   max_move_m=float(np.abs(sol.du).max(initial=0.0)))
         if sol.status != "converged":
-            row.update(ratio_after=state.ratio, network_changed=False)
-            return self._stage(row, t), state.keys
+            return {**row, "ratio_after": state.ratio, "reverted": True}, state.keys
         self.push(state, sol)
         ratio, keys = self.measure()
         row.update(ratio_after=ratio, network_changed=keys != state.keys,
                    contacts_created=len(keys - state.keys), contacts_broken=len(state.keys - keys))
-        return self._stage(row, t), keys
+        if ratio >= state.ratio:
+            self.dem.set_positions(state.x)
+            return {**row, "reverted": True, "ratio_after": state.ratio, "network_changed": False}, state.keys
+        return row, keys
+
+    def rigid_modes(self, state: Pulled) -> np.ndarray | None:
+        """Rigid motions to exclude (see :func:`orchestrator.equilibrium.solve`), from ``modes``."""
+        return None if self.modes is None else self.modes(state.x, self.settings.mode == "eq3.1")
 
     def _stage(self, row: dict, t: float) -> dict:
         row = {**STAGE_FIELDS, **row, "wall_time_s": time.perf_counter() - t,
@@ -199,8 +223,9 @@ class Accelerator:
                      f"{ratio:.3e}, {row.get('newton_iterations', 0)} Newton steps, "
                      f"{row.get('solve_time_s', 0):.2f} s, {row['status']}"
                      + (", contact set changed" if row["network_changed"] else ""))
-            if row["status"] != "converged":
-                self.say(f"{label}: {row['message']}; back to LIGGGHTS dynamics")
+            if row["reverted"]:
+                self.say(f"{label}: {row['message'] or 'no better in LIGGGHTS'}: push undone, "
+                         "back to LIGGGHTS dynamics")
                 break
             if row["network_changed"] or ratio <= self.settings.tolerance or ratio > 0.5 * row["ratio_before"]:
                 break

@@ -35,7 +35,7 @@ from orchestrator.network import Network, skew
 
 RANK_TOLERANCE = 1e-8   # a particle's own stiffness block with λmin < this·λmax is singular
 CG_MAX_ITERATIONS = 5000
-UNSTABLE_LIMIT = 0.1    # more than this fraction of balls unstable: the whole network is a mechanism
+UNSTABLE_LIMIT = 0.3    # more than this fraction of balls unstable: the whole network is a mechanism
 
 
 class EquilibriumError(RuntimeError):
@@ -283,7 +283,18 @@ def _restrict(h: sp.csr_matrix, free: np.ndarray) -> sp.csr_matrix:
     return (keep @ h @ keep + sp.diags((~free).astype(float))).tocsr()
 
 
-def _newton(p: _Problem, x: np.ndarray, settings: Settings, linear: _LinearSolver, sol: Solution) -> np.ndarray:
+def _excluding(solve_with, rhs: np.ndarray, modes: np.ndarray | None) -> np.ndarray:
+    """H⁻¹ rhs with the rigid ``modes`` (k, dofs) excluded: the step minimises the
+    quadratic model subject to modesᵀ dx = 0 (a Schur complement on k extra solves)."""
+    y = solve_with(rhs)
+    if modes is None or not len(modes):
+        return y
+    z = np.column_stack([solve_with(q) for q in modes])
+    return y - z @ np.linalg.solve(modes @ z, modes @ y)
+
+
+def _newton(p: _Problem, x: np.ndarray, settings: Settings, linear: _LinearSolver, sol: Solution,
+            rigid: np.ndarray | None = None) -> np.ndarray:
     """Semismooth Newton on Ψ. A ball whose step exceeds max_step·R (a rotation, max_step
     rad) has a contact arrangement the linear model cannot hold (e.g. three nearly
     coplanar contacts: a buckler); it is held from then on and counted as unstable."""
@@ -300,7 +311,11 @@ def _newton(p: _Problem, x: np.ndarray, settings: Settings, linear: _LinearSolve
         h, exact = p.hessians(x, active)
         free = ~(_held_dofs(h, net, active, settings.rotations) | np.repeat(unstable, 3))
         grad = p.gradient(x)
-        sol.model_ratio = _model_ratio(grad, free, net.kn * np.maximum(gap, 0.0), net.radius)
+        modes = None if rigid is None else rigid * free
+        # The excluded modes carry their share of the load to the container: the
+        # residual that counts is the rest.
+        rest = grad if modes is None else grad - modes.T @ np.linalg.lstsq(modes @ modes.T, modes @ grad, rcond=None)[0]
+        sol.model_ratio = _model_ratio(rest, free, net.kn * np.maximum(gap, 0.0), net.radius)
         sol.pinned = np.flatnonzero(~free[:3 * n].reshape(n, 3).any(axis=1))
         sol.held_dofs = int(np.count_nonzero(~free))
         sol.unstable = int(np.count_nonzero(unstable[:n] | (unstable[n:] if settings.rotations else False)))
@@ -314,16 +329,18 @@ def _newton(p: _Problem, x: np.ndarray, settings: Settings, linear: _LinearSolve
         rhs = np.where(free, -grad, 0.0)
         dx = None
         if exact is not None:   # Newton with geometric stiffness, kept if it descends
+            matrix, once = _restrict(exact, free), _LinearSolver("direct", 0.0)
             try:
-                dx = _LinearSolver("direct", 0.0).solve(_restrict(exact, free), rhs, b"")
+                dx = _excluding(lambda r: once.solve(matrix, r, b"exact"), rhs, modes)
             except Mechanism:
                 dx = None
             if dx is not None and not (np.all(np.isfinite(dx)) and np.dot(grad, dx) < 0):
                 dx = None
                 sol.gauss_newton_steps += 1
         if dx is None:
+            matrix, key = _restrict(h, free), active.tobytes() + free.tobytes()
             try:
-                dx = linear.solve(_restrict(h, free), rhs, active.tobytes() + free.tobytes())
+                dx = _excluding(lambda r: linear.solve(matrix, r, key), rhs, modes)
             except Mechanism as e:
                 sol.status, sol.message = "mechanism", f"{e}: the load drives a motion no contact resists"
                 return x
@@ -354,8 +371,11 @@ def _newton(p: _Problem, x: np.ndarray, settings: Settings, linear: _LinearSolve
 
 
 def solve(net: Network, force: np.ndarray, torque: np.ndarray | None = None,
-          settings: Settings = Settings()) -> Solution:
-    """Minimise Ψ for the network under the unbalanced ``force`` (n, 3) (and ``torque``)."""
+          settings: Settings = Settings(), rigid_modes: np.ndarray | None = None) -> Solution:
+    """Minimise Ψ for the network under the unbalanced ``force`` (n, 3) (and ``torque``).
+
+    ``rigid_modes`` (k, dofs), in the layout of ΔU, are motions the container cannot resist (the spin of a frictionless packing in a round tube): they are
+    excluded from the increment, not stiffened."""
     t0 = time.perf_counter()
     rot = settings.rotations
     n = net.n
@@ -368,10 +388,11 @@ def solve(net: Network, force: np.ndarray, torque: np.ndarray | None = None,
     linear = _LinearSolver(settings.linear_solver, settings.cg_tolerance)
     p = _Problem(net, load, rot, settings.geometric)
     x = np.zeros(net.dofs(rot))
+    rigid = None if rigid_modes is None or not len(rigid_modes) else np.asarray(rigid_modes, float)
     if n > 0:
-        x = _newton(p, x, settings, linear, sol)
+        x = _newton(p, x, settings, linear, sol, rigid)
         if rot and net.m:
-            x = _coulomb(p, x, settings, linear, sol)
+            x = _coulomb(p, x, settings, linear, sol, rigid)
     sol.factorisations, sol.linear_iterations = linear.factorisations, linear.iterations
     if net.m:
         x[:3 * n] = shorten_freed(net, x[:3 * n].reshape(n, 3)).ravel()
@@ -421,7 +442,8 @@ def trial_tangential_force(p: _Problem, x: np.ndarray) -> np.ndarray:
     return net.tangential_force + net.kt[:, None] * gamma
 
 
-def _coulomb(p: _Problem, x: np.ndarray, settings: Settings, linear: _LinearSolver, sol: Solution) -> np.ndarray:
+def _coulomb(p: _Problem, x: np.ndarray, settings: Settings, linear: _LinearSolver, sol: Solution,
+             rigid: np.ndarray | None) -> np.ndarray:
     """Outer iteration: contacts beyond |V| ≤ μN slide at μN along their trial force."""
     net = p.net
     stick = np.ones(net.m, dtype=bool)
@@ -440,7 +462,7 @@ def _coulomb(p: _Problem, x: np.ndarray, settings: Settings, linear: _LinearSolv
         slide = limit[:, None] * direction - net.tangential_force
         p.set_stick(stick, slide)
         linear.key = None
-        x = _newton(p, x, settings, linear, sol)
+        x = _newton(p, x, settings, linear, sol, rigid)
     return x
 
 

@@ -55,6 +55,14 @@ def model_block(case: Case) -> dict:
     }
 
 
+def tube_spin(x: np.ndarray, rotations: bool) -> np.ndarray | None:
+    """The spin of the whole packing about the straight tube's axis (x), in ΔU's layout:
+    without tangential springs (eq. 3.2) no round wall resists it, so it is excluded."""
+    if rotations:
+        return None
+    return np.stack([np.zeros(len(x)), -x[:, 2], x[:, 1]], 1).reshape(1, -1)
+
+
 class DemScene:
     """A rigid straight tube filled with balls, optionally compressed by a piston."""
 
@@ -121,7 +129,7 @@ class DemScene:
             self.dem, Material(kn, kt, p.friction, p.wall_friction),
             AcceleratorSettings(a.mode, a.tolerance, a.window, a.trigger_fraction, a.max_pushes, a.linear_solver,
                                 a.write_history),
-            case.timestep, quiet=quiet, loud=loud, say=self.say)
+            case.timestep, quiet=quiet, loud=loud, say=self.say, modes=tube_spin)
 
     def write_walls(self) -> dict[str, Path]:
         """Tube bore, bottom cap and piston as STL files in the run folder."""
