@@ -39,6 +39,7 @@ from orchestrator.network import Network, network_from_contacts
 CHECKS = 4            # contact-set comparisons per trigger window
 INERTIA = 0.4         # solid sphere: I = 0.4 m R²
 NAN = float("nan")
+GEOMETRIC_NEWTON = 12  # Newton steps allowed with the exact geometry before the linear network is tried
 # Every stage row has these fields (a dynamics check leaves the solver's at their defaults).
 STAGE_FIELDS = {"kind": "", "status": "", "message": "", "steps": 0, "contacts": 0,
                 "ratio_before": NAN, "ratio_after": NAN, "network_changed": False,
@@ -160,7 +161,9 @@ class Accelerator:
         try:
             sol = solve(state.network, state.force, state.torque,
                         Settings(rotations=s.mode == "eq3.1", linear_solver=s.linear_solver,
-                                 geometric=geometric, max_step=s.max_step), self.rigid_modes(state))
+                                 geometric=geometric, max_step=s.max_step,
+                                 max_newton=GEOMETRIC_NEWTON if geometric else Settings.max_newton),
+                        self.rigid_modes(state))
         except EquilibriumError as e:
             return {**row, "status": "error", "message": str(e), "ratio_after": state.ratio}, state.keys
         row.update(status=sol.status, message=sol.message, newton_iterations=sol.newton_iterations,

@@ -35,6 +35,7 @@ from orchestrator.network import Network, skew
 
 RANK_TOLERANCE = 1e-8   # a particle's own stiffness block with λmin < this·λmax is singular
 CG_MAX_ITERATIONS = 5000
+LM_TRIES = 5            # shifts 0, 1e-3 … 1e0 of the Gauss–Newton diagonal
 UNSTABLE_LIMIT = 0.3    # more than this fraction of balls unstable: the whole network is a mechanism
 
 
@@ -48,7 +49,7 @@ class Settings:
     linear_solver: str = "direct"     # "direct" (SuperLU, reused) or "cg" (block-Jacobi CG)
     tolerance: float = 1e-11          # model ratio: mean |residual| / mean contact force
     max_newton: int = 60
-    max_step: float = 2.0             # largest centre move per Newton step, fraction of R
+    max_step: float = 0.1             # trust radius: largest centre move per Newton step, fraction of R
     coulomb_passes: int = 5
     cg_tolerance: float = 1e-12
     geometric: bool = True            # exact pair geometry (False: the paper's linearised network)
@@ -68,7 +69,8 @@ class Solution:
     pinned: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # fully held particles
     held_dofs: int = 0                # dofs held fixed (no stiffness of their own)
     unstable: int = 0                 # balls held because the linear model lets them run away
-    gauss_newton_steps: int = 0       # steps where the exact Hessian gave no descent
+    gauss_newton_steps: int = 0       # steps where the exact Hessian gave no usable step
+    shifted_steps: int = 0            # exact-Hessian steps that needed a Levenberg–Marquardt shift
     open_contacts: int = 0            # contacts in the network that end with no force
     slipping: int = 0                 # contacts at the Coulomb limit
     coulomb_passes: int = 0
@@ -221,8 +223,8 @@ def _held_dofs(h: sp.csr_matrix, net: Network, active: np.ndarray, rotations: bo
 class _LinearSolver:
     """H_ff dx = r on the free dofs: SuperLU reused while (active, pinned) repeat, or CG."""
 
-    def __init__(self, kind: str, cg_tolerance: float):
-        self.kind, self.cg_tolerance = kind, cg_tolerance
+    def __init__(self, kind: str, cg_tolerance: float, pivot: float = 0.0):
+        self.kind, self.cg_tolerance, self.pivot = kind, cg_tolerance, pivot
         self.key, self.factor = None, None
         self.factorisations = self.iterations = 0
 
@@ -232,8 +234,10 @@ class _LinearSolver:
             return self._cg(h, r)
         if key != self.key:
             try:
-                self.factor = spla.splu(h.tocsc(), permc_spec="MMD_AT_PLUS_A",
-                                        diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+                # Symmetric ordering; threshold pivoting keeps an indefinite h (the exact
+                # Hessian of a compressed network) stable.
+                self.factor = spla.splu(h.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=self.pivot,
+                                        options={"SymmetricMode": True})
             except RuntimeError:
                 raise Mechanism("the stiffness matrix is exactly singular") from None
             self.key = key
@@ -293,6 +297,28 @@ def _excluding(solve_with, rhs: np.ndarray, modes: np.ndarray | None) -> np.ndar
     return y - z @ np.linalg.solve(modes @ z, modes @ y)
 
 
+def _trust_step(exact, h, free, rhs, grad, modes, limit, sol) -> np.ndarray | None:
+    """Newton step on the exact Hessian, shifted (Levenberg–Marquardt, scaled by the
+    Gauss–Newton diagonal) until it descends and moves no ball beyond ``limit``;
+    None if no shift up to LM_TRIES decades does."""
+    scale = sp.diags(np.where(free, np.maximum(h.diagonal(), 0.0), 0.0))
+    shift = 0.0
+    for _ in range(LM_TRIES):
+        solver = _LinearSolver("direct", 0.0, pivot=0.1)
+        matrix = _restrict(exact + shift * scale, free)
+        try:
+            dx = _excluding(lambda r: solver.solve(matrix, r, b"exact"), rhs, modes)
+        except Mechanism:
+            dx = None
+        if dx is not None and np.all(np.isfinite(dx)) and np.dot(grad, dx) < 0 and \
+                np.all(np.linalg.norm(dx.reshape(-1, 3), axis=1) <= limit):
+            sol.shifted_steps += shift > 0
+            return dx
+        shift = 1e-3 if shift == 0.0 else 10 * shift
+    sol.gauss_newton_steps += 1
+    return None
+
+
 def _newton(p: _Problem, x: np.ndarray, settings: Settings, linear: _LinearSolver, sol: Solution,
             rigid: np.ndarray | None = None) -> np.ndarray:
     """Semismooth Newton on Ψ. A ball whose step exceeds max_step·R (a rotation, max_step
@@ -327,16 +353,7 @@ def _newton(p: _Problem, x: np.ndarray, settings: Settings, linear: _LinearSolve
             return x
         sol.newton_iterations += 1
         rhs = np.where(free, -grad, 0.0)
-        dx = None
-        if exact is not None:   # Newton with geometric stiffness, kept if it descends
-            matrix, once = _restrict(exact, free), _LinearSolver("direct", 0.0)
-            try:
-                dx = _excluding(lambda r: once.solve(matrix, r, b"exact"), rhs, modes)
-            except Mechanism:
-                dx = None
-            if dx is not None and not (np.all(np.isfinite(dx)) and np.dot(grad, dx) < 0):
-                dx = None
-                sol.gauss_newton_steps += 1
+        dx = None if exact is None else _trust_step(exact, h, free, rhs, grad, modes, limit, sol)
         if dx is None:
             matrix, key = _restrict(h, free), active.tobytes() + free.tobytes()
             try:
@@ -469,10 +486,11 @@ def _coulomb(p: _Problem, x: np.ndarray, settings: Settings, linear: _LinearSolv
 def torque_of(net: Network, tangential: np.ndarray) -> np.ndarray:
     """Torque (n, 3) of tangential forces (m, 3) on a: R_a n × f on a and R_b n × f on b."""
     torque = np.zeros((net.n, 3))
-    arm = np.cross(net.normal, tangential)
-    np.add.at(torque, net.a, net.radius[net.a][:, None] * arm)
+    cross = np.cross(net.normal, tangential)
+    arm_a, arm_b = net.arms()
+    np.add.at(torque, net.a, arm_a[:, None] * cross)
     pair = ~net.is_wall
-    np.add.at(torque, net.b[pair], net.radius[net.b[pair]][:, None] * arm[pair])
+    np.add.at(torque, net.b[pair], arm_b[pair, None] * cross[pair])
     return torque
 
 

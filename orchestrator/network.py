@@ -11,7 +11,7 @@ particle, or a wall when ``b = -1``) with the unit normal n from a to b. Then
 * overlap increment (eq. 2.7):        Δα = nᵀ(Δu_a − Δu_b),   grows as they approach;
 * tangential relative displacement of b's contact point seen from a's (eq. 2.8):
                                         Δγ = P(Δu_b − Δu_a) + n × (R_a Δθ_a + R_b Δθ_b),
-  with P = I − n nᵀ and R_b = 0 for a wall.
+  with P = I − n nᵀ, R the lever arm R − α/2 (LIGGGHTS') and R_b = 0 for a wall.
 
 A wall has no unknowns. It carries a prescribed displacement Δw (the FEM-given wall
 motion of a coupling increment): Δα gains −nᵀΔw and Δγ gains PΔw. This is how the
@@ -29,6 +29,7 @@ import numpy as np
 import scipy.sparse as sp
 
 UNDEFINED_NORMAL = 1e-9   # a branch shorter than this fraction of R has no normal
+ARM_SHARE = 0.5           # LIGGGHTS' lever arm: R − α/2 (measured: a ball twisted between two walls)
 
 
 @dataclass
@@ -75,6 +76,12 @@ class Network:
         w = self.wall_motion
         return w - self.normal * np.einsum("ij,ij->i", self.normal, w)[:, None]
 
+    def arms(self) -> tuple[np.ndarray, np.ndarray]:
+        """Lever arms (m,) from each centre to the contact point, R − α/2 as in LIGGGHTS."""
+        rb = np.where(self.b >= 0, self.radius[np.maximum(self.b, 0)], 0.0)
+        share = ARM_SHARE * np.maximum(self.overlap, 0.0)
+        return self.radius[self.a] - share, np.where(self.b >= 0, rb - share, 0.0)
+
     def normal_operator(self, rotations: bool = False, normal: np.ndarray | None = None) -> sp.csr_matrix:
         """B_n (m × dofs): Δα = B_n ΔU (the normal rows of the paper's Aᵀ, eq. 2.12),
         for the stored normals or for ``normal`` (m, 3)."""
@@ -108,9 +115,9 @@ class Network:
 
         put(self.a, -proj, 0)
         put(self.b, proj, 0)
-        put(self.a, self.radius[self.a][:, None, None] * cross, 3 * n)
-        rb = np.where(self.b >= 0, self.radius[np.maximum(self.b, 0)], 0.0)
-        put(self.b, rb[:, None, None] * cross, 3 * n)
+        arm_a, arm_b = self.arms()
+        put(self.a, arm_a[:, None, None] * cross, 3 * n)
+        put(self.b, arm_b[:, None, None] * cross, 3 * n)
         return sp.csr_matrix((np.concatenate(data), (np.concatenate(rows), np.concatenate(cols))),
                              shape=(3 * m, 6 * n))
 

@@ -138,7 +138,7 @@ def pressed_ball(kt: float, friction: float = 0.5):
 
 def test_eq31_sheared_ball_translates_and_twisted_ball_rotates():
     """Force F_y: both contact points stick, u_y = F/(2 kt), no rotation.
-    Torque M_z: u = 0, θ_z = M/(2 kt R²)."""
+    Torque M_z: u = 0, θ_z = M/(2 kt a²), a = R − δ0/2 the lever arm."""
     kt = 0.4 * KN
     net = pressed_ball(kt)
     f = 0.01 * KN * D0
@@ -148,7 +148,7 @@ def test_eq31_sheared_ball_translates_and_twisted_ball_rotates():
     m = f * R
     sol = solve(net, [[0, 0, 0]], [[0, 0, m]], Settings(rotations=True))
     np.testing.assert_allclose(sol.du[0], 0.0, atol=1e-12 * f / kt)
-    np.testing.assert_allclose(sol.dtheta[0], [0, 0, m / (2 * kt * R ** 2)], rtol=1e-12)
+    np.testing.assert_allclose(sol.dtheta[0], [0, 0, m / (2 * kt * (R - D0 / 2) ** 2)], rtol=1e-12)
     assert sol.slipping == 0
 
 
