@@ -12,7 +12,8 @@ One relaxation (:meth:`Accelerator.relax`) alternates
    the contact set changes (back to 1.) or a solve stops making progress.
 
 Unbalanced ratio: YADE's ``unbalancedForce``, the mean over particles of |net force|
-over the mean |contact force| (pair and wall contacts) (:func:`adapters.dem.unbalanced_ratio`).
+over the mean |contact force| (pair and wall contacts) (:func:`adapters.dem.unbalanced_ratio`),
+always taken at rest (:func:`static_ratio`), so damping forces never enter it.
 
 Tangential history. LIGGGHTS keeps each contact's tangential spring as a history
 vector, updated only by time steps. eq. 3.2 moves the centres directly: the history,
@@ -89,6 +90,18 @@ def contact_keys(pairs: PairContacts, walls: WallContacts) -> frozenset:
         zip(walls.particle.tolist(), (-1 - walls.mesh).tolist()))
 
 
+def static_ratio(dem: Dem) -> tuple[float, frozenset, PairContacts, WallContacts]:
+    """Unbalanced ratio at rest (see :meth:`Accelerator.measure`), contact set and lists."""
+    v, w = dem.velocities(), dem.angular_velocities()
+    dem.set_velocities(np.zeros_like(v))
+    dem.set_angular_velocities(np.zeros_like(w))
+    pairs, walls = dem.contacts()
+    ratio = unbalanced_ratio(dem.net_forces(), [pairs.force, walls.force])
+    dem.set_velocities(v)
+    dem.set_angular_velocities(w)
+    return ratio, contact_keys(pairs, walls), pairs, walls
+
+
 class Accelerator:
     """Relaxation of a LIGGGHTS packing, accelerated by static solves.
 
@@ -137,8 +150,11 @@ class Accelerator:
         dem.set_angular_velocities(np.zeros((n, 3)))
 
     def measure(self) -> tuple[float, frozenset]:
-        pairs, walls = self.dem.contacts()
-        return unbalanced_ratio(self.dem.net_forces(), [pairs.force, walls.force]), contact_keys(pairs, walls)
+        """Unbalanced ratio of the present positions at rest, and the contact set.
+
+        Velocities are set to zero for LIGGGHTS' ``run 0`` and put back after it, so the
+        ratio has no damping forces in it and the dynamics go on undisturbed."""
+        return static_ratio(self.dem)[:2]
 
     def solve_once(self) -> tuple[dict, frozenset]:
         """Pull, solve, push, verify: one stage row and the contact set after it.

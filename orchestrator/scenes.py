@@ -83,9 +83,16 @@ class DemScene:
     # --- initialise --------------------------------------------------------------
 
     def initialise(self):
+        self.open()
+        self.fill()
+        self.settle("settle")
+
+    def open(self, piston_at: float | None = None):
+        """Walls (the piston at x = ``piston_at``, default the tube end), LIGGGHTS, contact
+        computes and, if the case asks for it, the accelerator; no particles yet."""
         case, tube, p = self.case, self.case.tube, self.case.particles
         self.out.mkdir(parents=True, exist_ok=True)
-        walls = self.write_walls()
+        walls = self.write_walls(tube.straight_length if piston_at is None else piston_at)
         lmp = Liggghts(self.comm, log=self.out / "liggghts.log", screen=self.out / "liggghts.screen")
         self.dem = Dem(lmp, wall_model="model hooke/stiffness tangential history",
                        wall_keywords="limitForce on", workdir=self.out)
@@ -109,8 +116,6 @@ class DemScene:
             self.start_accelerator(gamma, gamma_wall)
         self.dem.define_pair_computes()
         self.dem.set_walls(walls)
-        self.fill()
-        self.settle("settle")
 
     def damping_commands(self, gamma: float, gamma_wall: float) -> str:
         """LIGGGHTS commands setting the contact damping coefficients (pair, wall) (1/s)."""
@@ -131,14 +136,14 @@ class DemScene:
                                 a.write_history),
             case.timestep, quiet=quiet, loud=loud, say=self.say, modes=tube_spin)
 
-    def write_walls(self) -> dict[str, Path]:
-        """Tube bore, bottom cap and piston as STL files in the run folder."""
+    def write_walls(self, piston_at: float) -> dict[str, Path]:
+        """Tube bore, bottom cap and piston (its face at x = ``piston_at``) as STL files."""
         tube = self.case.tube
         n = tube.wall_segments
         ri, length = tube.bore_radius, tube.straight_length
         meshes = {"tube": tube_wall(ri, Centreline(length), n),
                   "bottom": disc(ri, [0, 0, 0], [1, 0, 0], n),
-                  "piston": disc(ri, [length, 0, 0], [-1, 0, 0], n)}
+                  "piston": disc(ri, [piston_at, 0, 0], [-1, 0, 0], n)}
         paths = {k: self.out / f"wall_{k}.stl" for k in meshes}
         if self.root:
             for k, m in meshes.items():
@@ -160,15 +165,19 @@ class DemScene:
         except ValueError as e:
             raise SceneError(f"particles: {e} in the bore; lower particles.fill_fraction or "
                              "particles.count") from None
-        self.dem.lmp.commands("\n".join(f"create_atoms 1 single {p[0]!r} {p[1]!r} {p[2]!r} units box"
-                                        for p in x))
-        inserted = self.dem.lmp.natoms
-        if inserted != n:
-            raise SceneError(f"particles: LIGGGHTS created {inserted} of {n} balls")
+        self.place(x, 2 * r_ins)
         for k in range(1, GROW_STAGES + 1):
             d = 2 * (r_ins + (r - r_ins) * k / GROW_STAGES)
             self.dem.lmp.command(f"set group all diameter {d!r} density {p.density!r}")
             self.dem.run(GROW_STEPS)
+
+    def place(self, x: np.ndarray, diameter: float):
+        """Balls of ``diameter`` at the centres ``x`` (n, 3), at rest."""
+        self.dem.lmp.commands("\n".join(f"create_atoms 1 single {p[0]!r} {p[1]!r} {p[2]!r} units box"
+                                        for p in x))
+        if self.dem.lmp.natoms != len(x):
+            raise SceneError(f"particles: LIGGGHTS created {self.dem.lmp.natoms} of {len(x)} balls")
+        self.dem.lmp.command(f"set group all diameter {diameter!r} density {self.case.particles.density!r}")
 
     def measure(self) -> dict:
         """Contacts, wall forces and the unbalanced ratio of the present state."""

@@ -13,9 +13,9 @@ R = 0.79e-3
 @pytest.fixture(scope="module")
 def frictionless_box(tmp_path_factory):
     """120 frictionless balls under gravity, squeezed in an 8 mm box (overlaps ~7 % of R),
-    after 2,000 damped steps: the contact network has stopped changing."""
+    after 1,000 damped steps: the contact network has stopped changing."""
     box = random_box(tmp_path_factory.mktemp("box"), 120, 8e-3, R, grow=1.1, gravity=9.81)
-    box.dem.run(2000)
+    box.dem.run(1000)
     yield box
     box.dem.lmp.close()
 
