@@ -13,7 +13,7 @@ DEBIAN_PACKAGES = liggghts libliggghts-dev liggghts-doc python3-dolfinx python3-
 	python3-pytest python3-tqdm python3-pint python3-pydantic openmpi-bin libopenblas0-pthread
 STAMP = .cache/setup.stamp
 
-.PHONY: setup run test settle compress settle-mpi clean
+.PHONY: setup run test settle compress settle-mpi bench-accel clean
 setup: $(STAMP)
 $(STAMP): Makefile
 	@missing=$$(for p in $(DEBIAN_PACKAGES); do dpkg-query -W -f='$${Status}\n' $$p 2>/dev/null \
@@ -37,6 +37,10 @@ compress: setup
 
 settle-mpi: setup
 	mpirun -np $(NP) $(PYTHON) -m orchestrator run cases/settle.toml --out runs/settle-mpi
+
+# The accelerator against tuned pure LIGGGHTS at N = 2k, 10k, 40k (long: ~1 h; not a CI test).
+bench-accel: setup
+	$(PYTHON) -m orchestrator.bench $(BENCH_ARGS)
 
 test: setup
 	$(PYTHON) -m pytest -q tests

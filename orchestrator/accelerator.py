@@ -28,6 +28,7 @@ Units: SI.
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import asdict, dataclass
 
@@ -114,6 +115,8 @@ class Accelerator:
         self.dem, self.material, self.settings, self.modes = dem, material, settings, modes
         self.timestep, self.quiet, self.loud, self.say = timestep, quiet, loud, say
         self.stages: list[dict] = []     # one row per dynamics check or solve
+        self.observer = None             # observer(row, pairs, walls) after every stage
+        self.last = None                 # contact lists of the last measure()
         self.t0 = time.perf_counter()
 
     # --- one solve -----------------------------------------------------------------
@@ -154,7 +157,8 @@ class Accelerator:
 
         Velocities are set to zero for LIGGGHTS' ``run 0`` and put back after it, so the
         ratio has no damping forces in it and the dynamics go on undisturbed."""
-        return static_ratio(self.dem)[:2]
+        ratio, keys, *self.last = static_ratio(self.dem)
+        return ratio, keys
 
     def solve_once(self) -> tuple[dict, frozenset]:
         """Pull, solve, push, verify: one stage row and the contact set after it.
@@ -207,17 +211,21 @@ class Accelerator:
         row = {**STAGE_FIELDS, **row, "wall_time_s": time.perf_counter() - t,
                "elapsed_s": time.perf_counter() - self.t0}
         self.stages.append(row)
+        if self.observer is not None and self.last is not None:
+            self.observer(row, *self.last)
         return row
 
     # --- the relaxation ----------------------------------------------------------
 
-    def relax(self, max_steps: int, label: str = "relax") -> dict:
-        """Dynamics and solves until the ratio is at most the tolerance or ``max_steps`` pass."""
+    def relax(self, max_steps: int, label: str = "relax", max_time: float = math.inf) -> dict:
+        """Dynamics and solves until the ratio is at most the tolerance, or ``max_steps``
+        LIGGGHTS steps or ``max_time`` seconds have passed."""
         s = self.settings
         chunk = max(1, s.window // CHECKS)
         steps = stable = 0
+        start = time.perf_counter()
         ratio, keys = self.measure()
-        while ratio > s.tolerance and steps < max_steps:
+        while ratio > s.tolerance and steps < max_steps and time.perf_counter() - start < max_time:
             if stable >= s.window:
                 ratio, keys = self._solves(label, ratio, keys)
                 stable = 0
