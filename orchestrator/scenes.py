@@ -291,8 +291,26 @@ class DemScene:
             "unbalanced_ratio_definition": "mean over particles of |net force| / mean |contact force| "
                                            "(pair and wall contacts), as YADE's unbalancedForce",
             "mpi_ranks": self.comm.size,
+            "accelerator_stages": self.accelerator_summary(),
             "model": model_block(self.case),
         }
+
+    def accelerator_summary(self) -> dict | None:
+        """Counts and times of the accelerator's stages (history.h5, group accelerator)."""
+        if self.accelerator is None:
+            return None
+        stages = self.accelerator.stages
+        solves = [r for r in stages if r["kind"] == "solve"]
+        return {"total": len(stages), "solves": len(solves),
+                "solves_kept": sum(not r["reverted"] for r in solves),
+                "solve_time_s": sum(r["solve_time_s"] for r in solves),
+                "newton_iterations": sum(r["newton_iterations"] for r in solves),
+                "settings": self.accelerator.settings_block(),
+                "tangential_history": ("eq. 3.2 moves centres only: LIGGGHTS' tangential history is kept "
+                                       "and enters the load" if self.case.accelerator.mode == "eq3.2" else
+                                       "eq. 3.1 writes the tangential increments into LIGGGHTS' history "
+                                       "(one undamped step)" if self.case.accelerator.write_history else
+                                       "eq. 3.1 with write_history = false: history frozen")}
 
     def finalise(self):
         summary = self.summary()

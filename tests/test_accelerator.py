@@ -79,3 +79,18 @@ def test_eq31_balances_tangential_springs_and_torques_in_liggghts(tmp_path):
     assert ratio < 1e-9
     assert np.abs(box.dem.torques()).max() < 1e-9 * fn * R
     box.dem.lmp.close()
+
+
+def test_network_changing_at_every_push_falls_back_to_dynamics(tmp_path):
+    """A loose packing still falling: with a lenient trigger the solves start while contacts
+    come and go. Pushes that change the contact set hand back to LIGGGHTS dynamics, pushes
+    LIGGGHTS finds worse are undone; the run ends within its step limit, finite."""
+    box = random_box(tmp_path, 100, 8e-3, R, grow=1.0, gravity=9.81)
+    acc = box.accelerator("eq3.2", tolerance=1e-9, window=8, trigger_fraction=0.5, max_pushes=3)
+    result = acc.relax(max_steps=400)
+    solves = [s for s in acc.stages if s["kind"] == "solve"]
+    assert len(solves) >= 2
+    assert any(s["network_changed"] or s["reverted"] for s in solves)
+    assert not np.isnan(result["ratio"]) and result["steps"] <= 400 + 8
+    assert np.all(np.isfinite(box.dem.positions()))
+    box.dem.lmp.close()

@@ -56,6 +56,11 @@ BAD = {
     "zero increments": (edit("load", "increments", 0), "load.increments"),
     "friction not a number": (edit("particles", "wall_friction", "high"), "particles.wall_friction"),
     "too few wall segments": (edit("tube", "wall_segments", 3), "tube.wall_segments"),
+    "eq3.1 without friction": (lambda d: (d["particles"].update(friction=0.0, wall_friction=0.0),
+                                          d.setdefault("accelerator", {}).update(mode="eq3.1")), "eq3.1"),
+    "accelerator window too short": (edit("accelerator", "window", 2), "accelerator.window"),
+    "unknown linear solver": (edit("accelerator", "linear_solver", "magic"), "accelerator.linear_solver"),
+    "accelerator tolerance 0": (edit("accelerator", "tolerance", 0.0), "accelerator.tolerance"),
 }
 
 

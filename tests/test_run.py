@@ -71,3 +71,23 @@ def test_mpi_two_ranks_matches_serial(serial_settle, tmp_path):
     assert par["particles"] == serial["particles"]
     total_s, total_p = serial["contacts"]["total"], par["contacts"]["total"]
     assert abs(total_p - total_s) <= 0.03 * total_s
+
+
+def test_accelerated_compress_run_writes_its_stages(tmp_path):
+    """The accelerator through the command line: summary names it, history.h5 has its stages."""
+    from orchestrator.output import read_history
+
+    data = copy.deepcopy(SMALL_CASE)
+    data["scene"] = "compress"
+    data["load"] = {"stroke": "0.1 mm", "increments": 1, "piston_speed": "0.1 m/s", "relax_time": "0.5 ms"}
+    data["accelerator"] = {"mode": "eq3.2", "tolerance": 1e-3, "window": 40}
+    case = write_case(tmp_path / "acc.toml", data)
+    r = cli("run", case, "--out", tmp_path / "out")
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert s["model"]["accelerator"].startswith("eq. 3.2")
+    assert s["accelerator_stages"]["total"] > 0
+    stages = read_history(tmp_path / "out" / "history.h5", "accelerator")
+    assert {"ratio_before", "ratio_after", "newton_iterations", "solve_time_s", "active_set_changes",
+            "kind"} <= set(stages)
+    assert len(stages["kind"]) == s["accelerator_stages"]["total"]
