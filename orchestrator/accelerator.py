@@ -4,12 +4,15 @@ changing, then the static equilibrium of that network, pushed back and verified.
 One relaxation (:meth:`Accelerator.relax`) alternates
 
 1. *dynamics*: LIGGGHTS steps, the contact set compared every ``window / CHECKS`` steps;
-2. once no contact was created or broken over ``window`` steps (the paper's trigger),
+2. once no contact was created or broken over ``window`` steps (the paper's trigger;
+   ``trigger_fraction`` > 0 tolerates that share of the contacts changing per check),
    *solves*: velocities zeroed, contacts pulled (``run 0``), the incremental potential
-   minimised (:mod:`orchestrator.equilibrium`, eq. 3.2 or 3.1), positions pushed back,
-   and LIGGGHTS' own recomputed forces (another ``run 0``) give the unbalanced ratio.
-   Solves repeat (the geometry is linearised) until the ratio is below the tolerance,
-   the contact set changes (back to 1.) or a solve stops making progress.
+   minimised (:mod:`orchestrator.equilibrium`, eq. 3.2 or 3.1; with ``geometric`` the
+   exact pair geometry first, then the paper's linearised network), positions pushed
+   back, and LIGGGHTS' own recomputed forces (another ``run 0``) give the unbalanced
+   ratio. A push LIGGGHTS finds no better is undone. Solves repeat until the ratio is
+   below the tolerance, the contact set changes or a push is undone (back to 1.), or a
+   solve gains less than a factor 2.
 
 Unbalanced ratio: YADE's ``unbalancedForce``, the mean over particles of |net force|
 over the mean |contact force| (pair and wall contacts) (:func:`adapters.dem.unbalanced_ratio`),
@@ -41,7 +44,7 @@ from orchestrator.network import Network, network_from_contacts
 CHECKS = 4            # contact-set comparisons per trigger window
 INERTIA = 0.4         # solid sphere: I = 0.4 m R²
 NAN = float("nan")
-GEOMETRIC_NEWTON = 12  # Newton steps allowed with the exact geometry before the linear network is tried
+GEOMETRIC_NEWTON = 6  # Newton steps allowed with the exact geometry before the linear network is tried
 # Every stage row has these fields (a dynamics check leaves the solver's at their defaults).
 STAGE_FIELDS = {"kind": "", "status": "", "message": "", "steps": 0, "contacts": 0,
                 "ratio_before": NAN, "ratio_after": NAN, "network_changed": False,
@@ -235,11 +238,12 @@ class Accelerator:
             self.dem.run(chunk)
             steps += chunk
             ratio, now = self.measure()
-            changes = len(now ^ keys)
-            stable = stable + chunk if changes <= s.trigger_fraction * len(now) else 0
-            keys = now
+            created, broken = len(now - keys), len(keys - now)
+            stable = stable + chunk if created + broken <= s.trigger_fraction * len(now) else 0
             self._stage({"kind": "dynamics", "steps": chunk, "ratio_after": ratio, "contacts": len(now),
-                         "network_changed": changes > 0, "contacts_created": changes}, t)
+                         "network_changed": created + broken > 0, "contacts_created": created,
+                         "contacts_broken": broken}, t)
+            keys = now
         return {"ratio": ratio, "converged": ratio <= s.tolerance, "steps": steps}
 
     def _solves(self, label: str, ratio: float, keys: frozenset) -> tuple[float, frozenset]:
@@ -259,5 +263,6 @@ class Accelerator:
         return ratio, keys
 
     def settings_block(self) -> dict:
-        return {**asdict(self.settings), "trigger": f"no contact created or broken over {self.settings.window} "
-                "LIGGGHTS steps (compared every {} steps)".format(max(1, self.settings.window // CHECKS))}
+        s = self.settings
+        return {**asdict(s), "trigger": f"at most {s.trigger_fraction:g} of the contacts created or broken per "
+                f"check, over {s.window} LIGGGHTS steps (checked every {max(1, s.window // CHECKS)} steps)"}

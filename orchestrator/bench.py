@@ -1,15 +1,16 @@
 """``make bench-accel``: the equilibrium accelerator against tuned pure-LIGGGHTS relaxation.
 
 For each size N a ``compress`` packing (cases/compress.toml, tube lengthened to hold N
-balls) is prepared once by LIGGGHTS alone: fill, settle, one piston stroke of
-PRE_STROKE. Its centres are cached in runs/bench-accel/state-N.npz. Every method then
+balls) is prepared once by LIGGGHTS alone: fill, settle, the piston pushed on in steps
+(10 PRE_STEP, then PRE_STEP) until it carries PRE_FORCE, then relaxed to PRE_RATIO. Its centres are cached in runs/bench-accel/state-N.npz. Every method then
 starts from them in a fresh LIGGGHTS: same centres, at rest, no contact history, the
 piston pushed further in by INCREMENT × the mean pair overlap. All methods of one N run
 one after the other in this process (the machine is shared: compare within a run).
 
 Methods: ``liggghts`` (damped dynamics; its damping is the fastest of a sweep run at
-the smallest N), ``eq3.2`` and ``eq3.1`` (the accelerator, with that same damping in its
-dynamics phases), and at the middle N ``eq3.2-cg`` (CG in place of the factorisation).
+the smallest N), ``eq3.2`` and ``eq3.1`` (the accelerator on the paper's linearised
+network, with that same damping in its dynamics phases), ``eq3.2-exact`` (exact pair
+geometry first), and at the middle N ``eq3.2-cg`` (CG in place of the factorisation).
 Time: LIGGGHTS stepping only for the baseline (its ratio checks are not counted), the
 whole wall time for the accelerator. Ratio: :func:`orchestrator.accelerator.static_ratio`.
 Force error: relative L2 difference of the pair normal forces, and of the piston force,
@@ -35,41 +36,66 @@ from orchestrator.scenes import DemScene
 ROOT = Path(__file__).resolve().parent.parent
 BASE_CASE = ROOT / "cases" / "compress.toml"
 OUT = ROOT / "runs" / "bench-accel"
-PRE_STROKE = 0.2e-3       # m, the prepared state's piston stroke
+PRE_FORCE = 200.0         # N, piston force of the prepared state
+PRE_STEP = 0.05e-3        # m, piston steps while preparing
+PRE_RATIO, PRE_TIME = 1e-6, 600.0   # the prepared state's ratio at rest, and the time allowed for it (s)
 INCREMENT = 0.5           # piston increment, fraction of the mean pair overlap
 TOLERANCES = (1e-2, 1e-3, 1e-4)
+WINDOW, TRIGGER_FRACTION = 40, 0.002   # the accelerator's trigger: 40 steps, ≤ 0.2 % of contacts changed per check
 SWEEP = [(zeta, c) for zeta in (0.3, 0.7, 0.95) for c in (0.0, 300.0, 1000.0, 3000.0)]
 
 
-def case_for(n: int, damping: float, viscous: float, mode: str = "off", linear_solver: str = "direct") -> dict:
-    """cases/compress.toml with a tube long enough for ``n`` balls at its fill fraction."""
+def case_for(n: int, damping: float, viscous: float, mode: str = "off", linear_solver: str = "direct",
+             friction: float | None = None, geometric: bool = False) -> dict:
+    """cases/compress.toml with a tube long enough for ``n`` balls at its fill fraction
+    (and, if given, ``friction`` for balls and walls)."""
     data = tomllib.loads(BASE_CASE.read_text())
+    if friction is not None:
+        data["particles"].update(friction=friction, wall_friction=friction)
     p, tube = data["particles"], data["tube"]
     d = 1.58e-3
     bore = float(tube["outer_diameter"].split()[0]) * 1e-3 / 2 - float(tube["wall_thickness"].split()[0]) * 1e-3
     length = n * math.pi * d ** 3 / 6 / (p["fill_fraction"] * math.pi * bore ** 2)
     data = copy.deepcopy(data)
     data["tube"]["straight_length"] = f"{length * 1e3:.4f} mm"
-    data["load"].update(stroke=f"{PRE_STROKE * 1e3} mm", increments=1)
+    data["load"]["stroke"] = f"{0.1 * length * 1e3:.4f} mm"   # unused: prepare() moves the piston itself
     data["dem"].update(damping=damping, viscous_damping=viscous)
-    data["accelerator"] = {"mode": mode, "tolerance": min(TOLERANCES), "linear_solver": linear_solver}
+    data["accelerator"] = {"mode": mode, "tolerance": min(TOLERANCES), "linear_solver": linear_solver,
+                           "window": WINDOW, "trigger_fraction": TRIGGER_FRACTION, "geometric": geometric}
     return data
 
 
-def prepare(n: int, out: Path, say) -> dict:
+def prepare(n: int, out: Path, say, friction: float | None = None) -> dict:
     """The cached starting state for size n: centres, piston position, ball diameter."""
-    path = out / f"state-{n}.npz"
+    path = out / f"state-{n}{'' if friction is None else f'-mu{friction:g}'}.npz"
     if path.is_file():
         z = np.load(path)
         return {k: z[k] for k in z.files}
     say(f"preparing N = {n} (LIGGGHTS only, cached in {path})")
-    data = case_for(n, 0.5, 300.0)
+    data = case_for(n, 0.5, 300.0, friction=friction)
+    data["load"]["piston_speed"] = "0.5 m/s"
     scene = DemScene(parse_case(data), BASE_CASE, out / f"prepare-{n}")
     scene.initialise()
-    scene.solve_increments()
-    x = scene.dem.positions()
-    length = scene.case.tube.straight_length
-    state = {"x": x, "piston_at": np.array(length - PRE_STROKE), "diameter": np.array(scene.case.particles.diameter)}
+    # The piston travels to the settled top, then on in steps until it carries PRE_FORCE.
+    top = scene.dem.positions()[:, 0].max() + scene.case.particles.diameter / 2
+    at = scene.case.tube.straight_length
+    scene.move_piston(at - top)
+    at, force = top, 0.0
+    while force < PRE_FORCE:
+        step = PRE_STEP if force > 0.05 * PRE_FORCE else 10 * PRE_STEP
+        scene.move_piston(step)
+        at -= step
+        state = scene.settle("prepare", min_time=scene.case.load.relax_time)
+        force = scene.dem.wall_force("piston", state["walls"])[0]
+        say(f"prepare N = {n}: piston at {at * 1e3:.3f} mm, force {force:.4g} N")
+    # Then relaxed by LIGGGHTS to PRE_RATIO at rest, so that the increment is the only load.
+    ratio, t = static_ratio(scene.dem)[0], time.perf_counter()
+    while ratio > PRE_RATIO and time.perf_counter() - t < PRE_TIME:
+        scene.dem.run(500)
+        ratio = static_ratio(scene.dem)[0]
+    say(f"prepare N = {n}: relaxed to ratio {ratio:.2e} at rest")
+    state = {"x": scene.dem.positions(), "piston_at": np.array(at), "ratio": np.array(ratio),
+             "diameter": np.array(scene.case.particles.diameter)}
     scene.dem.lmp.close()
     np.savez(path, **state)
     return state
@@ -79,10 +105,11 @@ class Run:
     """One method from the prepared state: a trace of (time, ratio) and snapshots at crossings."""
 
     def __init__(self, n: int, method: str, state: dict, damping: float, viscous: float, out: Path,
-                 mode: str = "off", linear_solver: str = "direct"):
+                 mode: str = "off", linear_solver: str = "direct", friction: float | None = None,
+                 geometric: bool = False):
         self.n, self.method = n, method
-        self.scene = DemScene(parse_case(case_for(n, damping, viscous, mode, linear_solver)), BASE_CASE,
-                              out / f"{method}-{n}")
+        self.scene = DemScene(parse_case(case_for(n, damping, viscous, mode, linear_solver, friction, geometric)),
+                              BASE_CASE, out / f"{method}-{n}")
         self.scene.open(float(state["piston_at"]))
         self.scene.place(state["x"], float(state["diameter"]))
         ratio, _, pairs, walls = static_ratio(self.scene.dem)
@@ -150,11 +177,11 @@ def force_error(a: dict, ref: dict) -> tuple[float, float]:
     return float(np.linalg.norm(da - dr) / np.linalg.norm(dr)), abs(a["piston"] - ref["piston"]) / abs(ref["piston"])
 
 
-def sweep(n: int, state: dict, budget: float, out: Path, say) -> tuple[float, float, list]:
+def sweep(n: int, state: dict, budget: float, out: Path, say, friction) -> tuple[float, float, list]:
     """Damping sweep for the baseline; returns (zeta, c, records), fastest to the tightest tolerance reached."""
     records = []
     for zeta, c in SWEEP:
-        run = Run(n, f"sweep-z{zeta}-c{c:g}", state, zeta, c, out)
+        run = Run(n, f"sweep-z{zeta}-c{c:g}", state, zeta, c, out / "sweep", friction=friction)
         run.relax_liggghts(budget, check=100)
         run.close()
         reached = {tol: run.snapshots[tol]["time_s"] for tol in TOLERANCES if tol in run.snapshots}
@@ -189,48 +216,64 @@ def main(argv=None) -> int:
                               "time": "baseline: LIGGGHTS stepping only; accelerator: whole wall time",
                               "force_error": "relative L2 difference of pair normal forces from the reference state"},
                "runs": [], "sweep": [], "profiles": [], "sizes": {}}
-    states = {n: prepare(n, out, say) for n in a.sizes}
-    zeta, c, results["sweep"] = sweep(min(a.sizes), states[min(a.sizes)], a.sweep_budget, out, say)
-    results["baseline"] = {"damping": zeta, "viscous_damping": c, "chosen_at_n": min(a.sizes)}
+    small = min(a.sizes)
+    zeta, c, results["sweep"] = sweep(small, prepare(small, out, say, 0.0), a.sweep_budget, out, say, 0.0)
+    results["baseline"] = {"damping": zeta, "viscous_damping": c, "chosen_at_n": small, "family": "frictionless"}
     say(f"baseline: damping {zeta}, viscous {c:g}/s")
     middle = sorted(a.sizes)[len(a.sizes) // 2]
-    for n in a.sizes:
-        methods = [("liggghts", "off", "direct"), ("eq3.2", "eq3.2", "direct"), ("eq3.1", "eq3.1", "direct")]
-        if n == middle:
-            methods.append(("eq3.2-cg", "eq3.2", "cg"))
-        runs = []
-        for method, mode, solver in methods:
-            run = Run(n, method, states[n], zeta, c, out, mode, solver)
-            say(f"N={n} {method}: mean overlap {run.mean_overlap:.3e} m, piston increment {run.increment:.3e} m")
-            if mode == "off":
-                run.relax_liggghts(a.budget, check=max(50, 200000 // n))
-            else:
-                run.relax_accelerated(a.budget)
-                results["profiles"].append(profile(n, method, run.stages))
-            run.close()
-            runs.append(run)
-            say(f"N={n} {method}: final ratio {run.final['ratio']:.3e} after {run.final['time_s']:.1f} s")
-        reference = min(runs, key=lambda r: r.final["ratio"])
-        base = next(r for r in runs if r.method == "liggghts")
-        results["sizes"][str(n)] = {"reference": reference.method, "reference_ratio": reference.final["ratio"],
-                                    "mean_overlap_m": base.mean_overlap, "increment_m": base.increment,
-                                    "traces": {r.method: r.trace for r in runs}}
-        for run in runs:
-            for tol in TOLERANCES:
-                snap = run.snapshots.get(tol)
-                err = force_error(snap, reference.final) if snap else (None, None)
-                base_t = base.snapshots.get(tol, {}).get("time_s")
-                results["runs"].append({
-                    "n_particles": n, "method": run.method, "tolerance": tol, "reached": snap is not None,
-                    "time_s": snap["time_s"] if snap else None,
-                    "speedup_vs_baseline": (base_t / snap["time_s"]) if snap and base_t and snap["time_s"] > 0 else None,
-                    "force_error": err[0], "piston_force_error": err[1],
-                    "budget_s": a.budget, "final_ratio": run.final["ratio"]})
-        write_json(out / "results.json", results)
+    for family, friction, sizes in FAMILIES(a.sizes):
+        for n in sizes:
+            state = prepare(n, out, say, friction)
+            methods = [("liggghts", "off", "direct", False), ("eq3.2", "eq3.2", "direct", False),
+                       ("eq3.2-exact", "eq3.2", "direct", True)]
+            methods += [("eq3.1", "eq3.1", "direct", False)] if friction is None else []
+            methods += [("eq3.2-cg", "eq3.2", "cg", False)] if n == middle and friction is not None else []
+            runs = []
+            for method, mode, solver, geometric in methods:
+                run = Run(n, method, state, zeta, c, out / family, mode, solver, friction, geometric)
+                say(f"{family} N={n} {method}: mean overlap {run.mean_overlap:.3e} m, "
+                    f"piston increment {run.increment:.3e} m")
+                if mode == "off":
+                    run.relax_liggghts(a.budget, check=max(50, 200000 // n))
+                else:
+                    run.relax_accelerated(a.budget)
+                    results["profiles"].append({"family": family, **profile(n, method, run.stages)})
+                run.close()
+                runs.append(run)
+                say(f"{family} N={n} {method}: final ratio {run.final['ratio']:.3e} after {run.final['time_s']:.1f} s")
+            record(results, family, n, runs, a.budget)
+            write_json(out / "results.json", results)
     from orchestrator.plots import plot_bench
     plot_bench(results, out)
     say(f"wrote {out / 'results.json'} and plots")
     return 0
+
+
+def FAMILIES(sizes: list[int]) -> list[tuple[str, float | None, list[int]]]:
+    """Frictionless packings at every size (the centres are the whole state); the shipped
+    friction (0.05) at the two smallest sizes (the contact history is not carried over:
+    every method starts without it)."""
+    return [("frictionless", 0.0, sizes), ("frictional", None, sorted(sizes)[:2])]
+
+
+def record(results: dict, family: str, n: int, runs: list[Run], budget: float):
+    """One record per method and tolerance, against the liggghts run of the same packing."""
+    reference = min(runs, key=lambda r: r.final["ratio"])
+    base = next(r for r in runs if r.method == "liggghts")
+    results["sizes"][f"{family} {n}"] = {"reference": reference.method, "reference_ratio": reference.final["ratio"],
+                                         "mean_overlap_m": base.mean_overlap, "increment_m": base.increment,
+                                         "traces": {r.method: r.trace for r in runs}}
+    for run in runs:
+        for tol in TOLERANCES:
+            snap = run.snapshots.get(tol)
+            err = force_error(snap, reference.final) if snap else (None, None)
+            base_t = base.snapshots.get(tol, {}).get("time_s")
+            results["runs"].append({
+                "family": family, "n_particles": n, "method": run.method, "tolerance": tol,
+                "reached": snap is not None, "time_s": snap["time_s"] if snap else None,
+                "speedup_vs_baseline": (base_t / snap["time_s"]) if snap and base_t and snap["time_s"] > 0 else None,
+                "force_error": err[0], "piston_force_error": err[1], "budget_s": budget,
+                "final_ratio": run.final["ratio"]})
 
 
 def profile(n: int, method: str, stages: list[dict]) -> dict:

@@ -173,6 +173,7 @@ class Accelerator(Section):
     max_pushes: int = Field(8, ge=1, le=1000)
     linear_solver: Literal["direct", "cg"] = "direct"
     write_history: bool = True
+    geometric: bool = True
 
 
 class Output(Section):

@@ -35,7 +35,7 @@ from orchestrator.network import Network, skew
 
 RANK_TOLERANCE = 1e-8   # a particle's own stiffness block with λmin < this·λmax is singular
 CG_MAX_ITERATIONS = 5000
-LM_TRIES = 5            # shifts 0, 1e-3 … 1e0 of the Gauss–Newton diagonal
+LM_TRIES = 3            # shifts 0, 1e-3, 1e-2 of the Gauss–Newton diagonal
 UNSTABLE_LIMIT = 0.3    # more than this fraction of balls unstable: the whole network is a mechanism
 
 

@@ -35,16 +35,17 @@ def plot_compress(history: Path, png: Path):
 
 def plot_bench(results: dict, out: Path):
     """The accelerator benchmark: convergence per size, time against N, time against accuracy."""
-    sizes = sorted(int(n) for n in results["sizes"])
-    colours = {"liggghts": "k", "eq3.2": "tab:blue", "eq3.1": "tab:orange", "eq3.2-cg": "tab:green"}
-    fig, axes = plt.subplots(1, len(sizes), figsize=(5 * len(sizes), 4.2), squeeze=False)
-    for ax, n in zip(axes[0], sizes):
-        for method, trace in results["sizes"][str(n)]["traces"].items():
+    packings = list(results["sizes"])
+    colours = {"liggghts": "k", "eq3.2": "tab:blue", "eq3.2-exact": "tab:purple", "eq3.1": "tab:orange",
+               "eq3.2-cg": "tab:green"}
+    fig, axes = plt.subplots(1, len(packings), figsize=(4.6 * len(packings), 4.2), squeeze=False)
+    for ax, n in zip(axes[0], packings):
+        for method, trace in results["sizes"][n]["traces"].items():
             t = [max(p[0], 1e-3) for p in trace]
             ax.loglog(t, [p[1] for p in trace], "-", color=colours.get(method), label=method, lw=1.2)
         for tol in {r["tolerance"] for r in results["runs"]}:
             ax.axhline(tol, color="grey", lw=0.6, ls=":")
-        ax.set(xlabel="wall time (s)", ylabel="unbalanced ratio (at rest)", title=f"N = {n}")
+        ax.set(xlabel="wall time (s)", ylabel="unbalanced ratio (at rest)", title=n.replace(" ", ", N = "))
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=8)
     fig.tight_layout()
@@ -53,14 +54,17 @@ def plot_bench(results: dict, out: Path):
 
     fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.2))
     tolerances = sorted({r["tolerance"] for r in results["runs"]})
-    for method in colours:
-        for tol, marker in zip(tolerances, "s^o"):
-            rows = [r for r in results["runs"] if r["method"] == method and r["tolerance"] == tol and r["reached"]]
-            if rows:
-                a.loglog([r["n_particles"] for r in rows], [max(r["time_s"], 1e-3) for r in rows], marker + "-",
-                         color=colours[method], label=f"{method} to {tol:g}")
-                b.loglog([max(r["time_s"], 1e-3) for r in rows], [max(r["force_error"], 1e-16) for r in rows],
-                         marker, color=colours[method], label=f"{method} at {tol:g}")
+    for family, style in (("frictionless", "-"), ("frictional", "--")):
+        for method in colours:
+            for tol, marker in zip(tolerances, "s^o"):
+                rows = [r for r in results["runs"] if r["method"] == method and r["tolerance"] == tol
+                        and r["reached"] and r["family"] == family]
+                if rows:
+                    a.loglog([r["n_particles"] for r in rows], [max(r["time_s"], 1e-3) for r in rows],
+                             marker + style, color=colours[method], label=f"{family} {method} to {tol:g}")
+                    b.loglog([max(r["time_s"], 1e-3) for r in rows], [max(r["force_error"], 1e-16) for r in rows],
+                             marker, color=colours[method], mfc="none" if family == "frictional" else None,
+                             label=f"{family} {method} at {tol:g}")
     a.set(xlabel="particles N", ylabel="wall time to tolerance (s)", title="Scaling")
     b.set(xlabel="wall time (s)", ylabel="contact force error vs reference", title="Speed against accuracy")
     for ax in (a, b):

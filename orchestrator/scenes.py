@@ -75,6 +75,7 @@ class DemScene:
         self.ratio = float("nan")
         self.dem: Dem | None = None
         self.accelerator: Accelerator | None = None
+        self.piston_fix = False
 
     def say(self, text: str):
         if self.root:
@@ -133,7 +134,7 @@ class DemScene:
         self.accelerator = Accelerator(
             self.dem, Material(kn, kt, p.friction, p.wall_friction),
             AcceleratorSettings(a.mode, a.tolerance, a.window, a.trigger_fraction, a.max_pushes, a.linear_solver,
-                                a.write_history),
+                                a.write_history, a.geometric),
             case.timestep, quiet=quiet, loud=loud, say=self.say, modes=tube_spin)
 
     def write_walls(self, piston_at: float) -> dict[str, Path]:
@@ -235,21 +236,27 @@ class DemScene:
             return
         load = case.load
         step = load.stroke / load.increments
-        # One move/mesh fix for the whole stroke, its velocity a variable: set to the
-        # piston speed while moving and to 0 while relaxing (a removed move/mesh fix
-        # would leave the wall's velocity behind).
-        lmp = self.dem.lmp
-        lmp.commands("variable piston_vx equal 0\nvariable zero equal 0\n"
-                     "fix piston all move/mesh mesh wall_piston linear/variable v_piston_vx v_zero v_zero")
         for k in range(1, load.increments + 1):
-            moves = max(1, round(step / (load.piston_speed * case.timestep)))
-            lmp.command(f"variable piston_vx equal {-step / (moves * case.timestep)!r}")
-            self.dem.run(moves)
-            lmp.command("variable piston_vx equal 0")
+            self.move_piston(step)
             state = self.settle(f"increment {k}/{load.increments}", min_time=load.relax_time,
                                 max_time=max(load.relax_time, case.dem.max_settle_time))
             self.record(k * step, state)
             self.increments_done = k
+
+    def move_piston(self, distance: float):
+        """Move the piston ``distance`` (m) down the tube at load.piston_speed."""
+        case, lmp = self.case, self.dem.lmp
+        if not self.piston_fix:
+            # One move/mesh fix for the whole stroke, its velocity a variable: set to the
+            # piston speed while moving and to 0 while relaxing (a removed move/mesh fix
+            # would leave the wall's velocity behind).
+            lmp.commands("variable piston_vx equal 0\nvariable zero equal 0\n"
+                         "fix piston all move/mesh mesh wall_piston linear/variable v_piston_vx v_zero v_zero")
+            self.piston_fix = True
+        moves = max(1, round(distance / (case.load.piston_speed * case.timestep)))
+        lmp.command(f"variable piston_vx equal {-distance / (moves * case.timestep)!r}")
+        self.dem.run(moves)
+        lmp.command("variable piston_vx equal 0")
 
     def record(self, stroke: float, state: dict):
         walls: WallContacts = state["walls"]
