@@ -36,6 +36,7 @@ from orchestrator.network import Network, skew
 RANK_TOLERANCE = 1e-8   # a particle's own stiffness block with λmin < this·λmax is singular
 CG_MAX_ITERATIONS = 5000
 LM_TRIES = 3            # shifts 0, 1e-3, 1e-2 of the Gauss–Newton diagonal
+OUTLIERS = 0.02         # at most this fraction of balls beyond the trust radius are held, not followed
 UNSTABLE_LIMIT = 0.3    # more than this fraction of balls unstable: the whole network is a mechanism
 
 
@@ -321,9 +322,10 @@ def _trust_step(exact, h, free, rhs, grad, modes, limit, sol) -> np.ndarray | No
 
 def _newton(p: _Problem, x: np.ndarray, settings: Settings, linear: _LinearSolver, sol: Solution,
             rigid: np.ndarray | None = None) -> np.ndarray:
-    """Semismooth Newton on Ψ. A ball whose step exceeds max_step·R (a rotation, max_step
-    rad) has a contact arrangement the linear model cannot hold (e.g. three nearly
-    coplanar contacts: a buckler); it is held from then on and counted as unstable."""
+    """Semismooth Newton on Ψ. A few balls whose step exceeds max_step·R (a rotation,
+    max_step rad) have contact arrangements the model cannot hold (e.g. three nearly
+    coplanar contacts: a buckler); they are held from then on and counted as unstable.
+    When many balls exceed it, the move is collective and the step is cut to it."""
     net, n = p.net, p.net.n
     limit = settings.max_step * np.concatenate([net.radius, np.ones(n if settings.rotations else 0)])
     unstable = np.zeros(len(limit), dtype=bool)
@@ -363,7 +365,8 @@ def _newton(p: _Problem, x: np.ndarray, settings: Settings, linear: _LinearSolve
                 return x
         move = np.linalg.norm(dx.reshape(-1, 3), axis=1)
         too_far = ~(move <= limit)
-        if too_far.any():
+        if 0 < np.count_nonzero(too_far) <= OUTLIERS * len(limit):
+            # A few balls running off: bucklers and the like; hold them.
             unstable |= too_far
             if np.count_nonzero(unstable) > max(10, UNSTABLE_LIMIT * len(limit)):
                 sol.status = "mechanism"
@@ -371,6 +374,9 @@ def _newton(p: _Problem, x: np.ndarray, settings: Settings, linear: _LinearSolve
                                "in one step: the load drives a motion no contact resists")
                 return x
             continue
+        if too_far.any():
+            # Many balls at once: a large but collective move; the step is cut to the trust radius.
+            dx *= float(np.min(limit / np.maximum(move, 1e-300)))
         e0, slope = p.energy(x), float(np.dot(grad, dx))
         size = np.linalg.norm(grad[free])
         t = 1.0
