@@ -8,7 +8,7 @@ piston pushed further in by INCREMENT × the mean pair overlap. All methods of o
 one after the other in this process (the machine is shared: compare within a run).
 
 Methods: ``liggghts`` (damped dynamics; its damping is the fastest of a sweep run at
-the smallest N), ``eq3.2`` and ``eq3.1`` (the accelerator on the paper's linearised
+the same N), ``eq3.2`` and ``eq3.1`` (the accelerator on the paper's linearised
 network, with that same damping in its dynamics phases), ``eq3.2-exact`` (exact pair
 geometry first), and at the middle N ``eq3.2-cg`` (CG in place of the factorisation).
 Time: LIGGGHTS stepping only for the baseline (its ratio checks are not counted), the
@@ -215,11 +215,16 @@ def main(argv=None) -> int:
                               "increment": f"piston pushed in by {INCREMENT} x mean pair overlap",
                               "time": "baseline: LIGGGHTS stepping only; accelerator: whole wall time",
                               "force_error": "relative L2 difference of pair normal forces from the reference state"},
-               "runs": [], "sweep": [], "profiles": [], "sizes": {}}
-    small = min(a.sizes)
-    zeta, c, results["sweep"] = sweep(small, prepare(small, out, say, 0.0), a.sweep_budget, out, say, 0.0)
-    results["baseline"] = {"damping": zeta, "viscous_damping": c, "chosen_at_n": small, "family": "frictionless"}
-    say(f"baseline: damping {zeta}, viscous {c:g}/s")
+               "runs": [], "sweep": [], "baseline": {}, "profiles": [], "sizes": {}}
+    # The damping sweep runs at every size: the best setting at 2k (0.95 of critical)
+    # went unstable at 10k in an earlier run.
+    baseline = {}
+    for n in a.sizes:
+        zeta, c, records = sweep(n, prepare(n, out, say, 0.0), a.sweep_budget, out, say, 0.0)
+        baseline[n] = (zeta, c)
+        results["sweep"] += [{"n_particles": n, **r} for r in records]
+        results["baseline"][str(n)] = {"damping": zeta, "viscous_damping": c}
+        say(f"baseline N={n}: damping {zeta}, viscous {c:g}/s")
     middle = sorted(a.sizes)[len(a.sizes) // 2]
     for family, friction, sizes in FAMILIES(a.sizes):
         for n in sizes:
@@ -229,6 +234,7 @@ def main(argv=None) -> int:
             methods += [("eq3.1", "eq3.1", "direct", False)] if friction is None else []
             methods += [("eq3.2-cg", "eq3.2", "cg", False)] if n == middle and friction is not None else []
             runs = []
+            zeta, c = baseline[n]
             for method, mode, solver, geometric in methods:
                 run = Run(n, method, state, zeta, c, out / family, mode, solver, friction, geometric)
                 say(f"{family} N={n} {method}: mean overlap {run.mean_overlap:.3e} m, "
