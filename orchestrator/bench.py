@@ -115,16 +115,11 @@ class Run:
         ratio, _, pairs, walls = static_ratio(self.scene.dem)
         self.mean_overlap = float(pairs.overlap.mean())
         self.increment = INCREMENT * self.mean_overlap
-        self.scene.dem.swap_mesh("piston", self._piston_stl(float(state["piston_at"]) - self.increment))
+        moved = self.scene.write_walls(float(state["piston_at"]) - self.increment)
+        self.scene.dem.swap_mesh("piston", moved["piston"])
         self.trace: list[tuple[float, float]] = []
         self.snapshots: dict[float, dict] = {}
         self.final: dict | None = None
-
-    def _piston_stl(self, at: float) -> Path:
-        from meshes.tube import disc
-        path = self.scene.out / "wall_piston_moved.stl"
-        disc(self.scene.case.tube.bore_radius, [at, 0, 0], [-1, 0, 0], self.scene.case.tube.wall_segments).write_stl(path)
-        return path
 
     def snapshot(self, pairs, walls) -> dict:
         keys = np.stack([np.minimum(pairs.i, pairs.j), np.maximum(pairs.i, pairs.j)], 1)
@@ -226,7 +221,7 @@ def main(argv=None) -> int:
         results["baseline"][str(n)] = {"damping": zeta, "viscous_damping": c}
         say(f"baseline N={n}: damping {zeta}, viscous {c:g}/s")
     middle = sorted(a.sizes)[len(a.sizes) // 2]
-    for family, friction, sizes in FAMILIES(a.sizes):
+    for family, friction, sizes in families(a.sizes):
         for n in sizes:
             state = prepare(n, out, say, friction)
             methods = [("liggghts", "off", "direct", False), ("eq3.2", "eq3.2", "direct", False),
@@ -255,7 +250,7 @@ def main(argv=None) -> int:
     return 0
 
 
-def FAMILIES(sizes: list[int]) -> list[tuple[str, float | None, list[int]]]:
+def families(sizes: list[int]) -> list[tuple[str, float | None, list[int]]]:
     """Frictionless packings at every size (the centres are the whole state); the shipped
     friction (0.05) at the two smallest sizes (the contact history is not carried over:
     every method starts without it)."""

@@ -31,7 +31,7 @@ import scipy.sparse as sp
 import scipy.sparse.csgraph as csgraph
 import scipy.sparse.linalg as spla
 
-from orchestrator.network import Network, skew
+from orchestrator.network import Network
 
 RANK_TOLERANCE = 1e-8   # a particle's own stiffness block with λmin < this·λmax is singular
 CG_MAX_ITERATIONS = 5000
@@ -81,18 +81,10 @@ class Solution:
 
 def potential(net: Network, load: np.ndarray, x: np.ndarray, rotations: bool = False,
               load_factor: float = 1.0) -> float:
-    """Ψ(x) with L as in the module docstring (stick tangential springs for eq. 3.1).
-
-    ``load_factor = 0.5`` is the functional as printed in the paper (½ on Tᵀ ΔU)."""
-    bn = net.normal_operator(rotations)
-    alpha = net.shifted_overlap()
-    s = np.maximum(alpha + bn @ x, 0.0)
-    energy = 0.5 * np.dot(net.kn, s ** 2)
-    energy -= np.dot(load_factor * load + bn.T @ (net.kn * np.maximum(net.overlap, 0.0)), x)
-    if rotations:
-        g = (net.wall_slip().ravel() + net.tangential_operator() @ x).reshape(-1, 3)
-        energy += 0.5 * np.dot(net.kt, np.einsum("ij,ij->i", g, g))
-    return float(energy)
+    """Ψ(x) on the linearised network, with L as in the module docstring (stick tangential
+    springs for eq. 3.1). ``load_factor = 0.5`` is the functional as printed in the paper
+    (½ on Tᵀ ΔU)."""
+    return _Problem(net, load_factor * np.asarray(load, float), rotations, geometric=False).energy(x)
 
 
 class _Problem:
@@ -489,15 +481,4 @@ def _coulomb(p: _Problem, x: np.ndarray, settings: Settings, linear: _LinearSolv
     return x
 
 
-def torque_of(net: Network, tangential: np.ndarray) -> np.ndarray:
-    """Torque (n, 3) of tangential forces (m, 3) on a: R_a n × f on a and R_b n × f on b."""
-    torque = np.zeros((net.n, 3))
-    cross = np.cross(net.normal, tangential)
-    arm_a, arm_b = net.arms()
-    np.add.at(torque, net.a, arm_a[:, None] * cross)
-    pair = ~net.is_wall
-    np.add.at(torque, net.b[pair], arm_b[pair, None] * cross[pair])
-    return torque
-
-
-__all__ = ["Settings", "Solution", "EquilibriumError", "solve", "potential", "skew", "torque_of"]
+__all__ = ["Settings", "Solution", "EquilibriumError", "solve", "potential"]

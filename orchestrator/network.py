@@ -160,8 +160,3 @@ def network_from_contacts(radius: np.ndarray, x: np.ndarray, pair_ab: np.ndarray
                    overlap=np.concatenate([pair_overlap, wall_overlap])[ok],
                    kn=np.full(m, float(kn))[ok], kt=np.full(m, float(kt))[ok],
                    tangential_force=tangential[ok], friction=mu[ok], undefined=undefined, branch=branch[ok])
-
-
-def contact_set(a: np.ndarray, b: np.ndarray) -> set[tuple[int, int]]:
-    """The contacts as a set of (a, b) pairs, b = −1 for walls (one entry per particle–wall)."""
-    return set(zip(np.asarray(a).tolist(), np.asarray(b).tolist()))
