@@ -225,6 +225,10 @@ class Dem:
     def radii(self) -> np.ndarray:
         return self.lmp.gather("radius", 1)[:, 0]
 
+    def set_radii(self, r: np.ndarray):
+        """Radii ordered by id (m); masses are left as they are."""
+        self.lmp.scatter("radius", r)
+
     # --- contact lists -----------------------------------------------------------
 
     def _count(self, cid: str) -> int:

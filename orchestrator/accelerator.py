@@ -38,16 +38,17 @@ from dataclasses import asdict, dataclass
 import numpy as np
 
 from adapters.dem import Dem, PairContacts, WallContacts, unbalanced_ratio
-from orchestrator.equilibrium import EquilibriumError, Settings, Solution, solve
+from orchestrator.equilibrium import EquilibriumError, LinearSolver, Settings, Solution, solve
 from orchestrator.network import Network, network_from_contacts
 
 CHECKS = 4            # contact-set comparisons per trigger window
 INERTIA = 0.4         # solid sphere: I = 0.4 m R²
 NAN = float("nan")
+NEAR_SKIN = 0.1       # open pairs closer than this·R join the network, so the solve can close them
 GEOMETRIC_NEWTON = 6  # Newton steps allowed with the exact geometry before the linear network is tried
 # Every stage row has these fields (a dynamics check leaves the solver's at their defaults).
 STAGE_FIELDS = {"kind": "", "status": "", "message": "", "steps": 0, "contacts": 0,
-                "ratio_before": NAN, "ratio_after": NAN, "network_changed": False,
+                "ratio_before": NAN, "ratio_after": NAN, "ratio_pushed": NAN, "network_changed": False,
                 "contacts_created": 0, "contacts_broken": 0, "newton_iterations": 0,
                 "active_set_changes": 0, "factorisations": 0, "cg_iterations": 0, "pinned": 0,
                 "held_dofs": 0, "unstable": 0, "slipping": 0, "geometric": False, "reverted": False,
@@ -120,6 +121,7 @@ class Accelerator:
         self.stages: list[dict] = []     # one row per dynamics check or solve
         self.observer = None             # observer(row, pairs, walls) after every stage
         self.last = None                 # contact lists of the last measure()
+        self.linear = LinearSolver(settings.linear_solver, Settings.cg_tolerance)   # its factorisation carries over
         self.t0 = time.perf_counter()
 
     # --- one solve -----------------------------------------------------------------
@@ -130,13 +132,41 @@ class Accelerator:
         dem.set_velocities(np.zeros((n, 3)))
         dem.set_angular_velocities(np.zeros((n, 3)))
         pairs, walls = dem.contacts()
-        x, force, torque = dem.positions(), dem.net_forces(), dem.torques()
+        x, force, torque, radius = dem.positions(), dem.net_forces(), dem.torques(), dem.radii()
+        near_pairs, near_walls = self.near_contacts(radius, pairs, walls)
         net = network_from_contacts(
-            dem.radii(), x, np.c_[pairs.i - 1, pairs.j - 1], pairs.overlap, walls.particle - 1,
-            walls.point, walls.overlap, mat.kn, mat.kt, mat.friction, mat.wall_friction,
-            pairs.force_tangential, walls.force_tangential)
+            radius, x, np.r_[np.c_[pairs.i, pairs.j], near_pairs[0]] - 1, np.r_[pairs.overlap, near_pairs[1]],
+            np.r_[walls.particle, near_walls[0]] - 1, np.r_[walls.point, near_walls[1]],
+            np.r_[walls.overlap, near_walls[2]], mat.kn, mat.kt, mat.friction, mat.wall_friction,
+            np.r_[pairs.force_tangential, np.zeros((len(near_pairs[1]), 3))],
+            np.r_[walls.force_tangential, np.zeros((len(near_walls[2]), 3))])
         return Pulled(x, force, torque, net, contact_keys(pairs, walls),
                       unbalanced_ratio(force, [pairs.force, walls.force]))
+
+    def near_contacts(self, radius: np.ndarray, pairs: PairContacts, walls: WallContacts):
+        """Open contacts closer than NEAR_SKIN·R, so that the solve can close them.
+
+        LIGGGHTS lists touching contacts only; its lists with every radius grown by
+        NEAR_SKIN·R (then put back) give the near ones, facet edges and vertices
+        included. Returns ((ids (k, 2), overlap (k,)), (particle ids, wall point (k, 3),
+        overlap)), overlaps at the true radii (negative: open)."""
+        dem = self.dem
+        dem.set_radii(radius * (1 + NEAR_SKIN))
+        try:
+            grown_pairs, grown_walls = dem.contacts()
+        finally:
+            dem.set_radii(radius)
+        touching = set(zip(np.minimum(pairs.i, pairs.j).tolist(), np.maximum(pairs.i, pairs.j).tolist()))
+        new = np.array([k not in touching for k in zip(np.minimum(grown_pairs.i, grown_pairs.j).tolist(),
+                                                       np.maximum(grown_pairs.i, grown_pairs.j).tolist())], bool)
+        i, j = grown_pairs.i[new], grown_pairs.j[new]
+        pair_gap = grown_pairs.overlap[new] - NEAR_SKIN * (radius[i - 1] + radius[j - 1])
+        touching = set(zip(walls.particle.tolist(), walls.mesh.tolist(), walls.triangle.tolist()))
+        new = np.array([k not in touching for k in zip(grown_walls.particle.tolist(), grown_walls.mesh.tolist(),
+                                                       grown_walls.triangle.tolist())], bool)
+        p = grown_walls.particle[new]
+        wall_gap = grown_walls.overlap[new] - NEAR_SKIN * radius[p - 1]
+        return (np.c_[i, j], pair_gap), (p, grown_walls.point[new].reshape(-1, 3), wall_gap)
 
     def push(self, state: Pulled, sol: Solution):
         """Move the particles by the solution (see the module docstring on history)."""
@@ -186,7 +216,7 @@ class Accelerator:
                         Settings(rotations=s.mode == "eq3.1", linear_solver=s.linear_solver,
                                  geometric=geometric, max_step=s.max_step,
                                  max_newton=GEOMETRIC_NEWTON if geometric else Settings.max_newton),
-                        self.rigid_modes(state))
+                        self.rigid_modes(state), self.linear)
         except EquilibriumError as e:
             return {**row, "status": "error", "message": str(e), "ratio_after": state.ratio}, state.keys
         row.update(status=sol.status, message=sol.message, newton_iterations=sol.newton_iterations,
@@ -199,7 +229,7 @@ class Accelerator:
             return {**row, "ratio_after": state.ratio, "reverted": True}, state.keys
         self.push(state, sol)
         ratio, keys = self.measure()
-        row.update(ratio_after=ratio, network_changed=keys != state.keys,
+        row.update(ratio_after=ratio, ratio_pushed=ratio, network_changed=keys != state.keys,
                    contacts_created=len(keys - state.keys), contacts_broken=len(state.keys - keys))
         if ratio >= state.ratio:
             self.dem.set_positions(state.x)

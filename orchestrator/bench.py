@@ -10,7 +10,8 @@ one after the other in this process (the machine is shared: compare within a run
 Methods: ``liggghts`` (damped dynamics; its damping is the fastest of a sweep run at
 the same N), ``eq3.2`` and ``eq3.1`` (the accelerator on the paper's linearised
 network, with that same damping in its dynamics phases), ``eq3.2-exact`` (exact pair
-geometry first), and at the middle N ``eq3.2-cg`` (CG in place of the factorisation).
+geometry first), and at the middle N ``eq3.2-cg`` (block-Jacobi CG in place of the
+MUMPS factorisation) and ``eq3.2-superlu`` (scipy's SuperLU in its place).
 Time: LIGGGHTS stepping only for the baseline (its ratio checks are not counted), the
 whole wall time for the accelerator. Ratio: :func:`orchestrator.accelerator.static_ratio`.
 Force error: relative L2 difference of the pair normal forces, and of the piston force,
@@ -227,7 +228,8 @@ def main(argv=None) -> int:
             methods = [("liggghts", "off", "direct", False), ("eq3.2", "eq3.2", "direct", False),
                        ("eq3.2-exact", "eq3.2", "direct", True)]
             methods += [("eq3.1", "eq3.1", "direct", False)] if friction is None else []
-            methods += [("eq3.2-cg", "eq3.2", "cg", False)] if n == middle and friction is not None else []
+            methods += [("eq3.2-cg", "eq3.2", "cg", False), ("eq3.2-superlu", "eq3.2", "superlu", False)] \
+                if n == middle and friction is not None else []
             runs = []
             zeta, c = baseline[n]
             for method, mode, solver, geometric in methods:

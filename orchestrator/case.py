@@ -171,7 +171,7 @@ class Accelerator(Section):
     window: int = Field(200, ge=4, le=10_000_000)
     trigger_fraction: float = Field(0.0, ge=0, le=0.1)
     max_pushes: int = Field(8, ge=1, le=1000)
-    linear_solver: Literal["direct", "cg"] = "direct"
+    linear_solver: Literal["direct", "superlu", "cg"] = "direct"
     write_history: bool = True
     geometric: bool = True
 

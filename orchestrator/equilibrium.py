@@ -35,6 +35,8 @@ from orchestrator.network import Network
 
 RANK_TOLERANCE = 1e-8   # a particle's own stiffness block with λmin < this·λmax is singular
 CG_MAX_ITERATIONS = 5000
+RECYCLE_ITERATIONS = 10  # CG preconditioned by the previous factorisation, before refactorising,
+RECYCLE_TOLERANCE = 1e-10   # to this relative residual
 LM_TRIES = 3            # shifts 0, 1e-3, 1e-2 of the Gauss–Newton diagonal
 OUTLIERS = 0.02         # at most this fraction of balls beyond the trust radius are held, not followed
 UNSTABLE_LIMIT = 0.3    # more than this fraction of balls unstable: the whole network is a mechanism
@@ -47,7 +49,7 @@ class EquilibriumError(RuntimeError):
 @dataclass
 class Settings:
     rotations: bool = False           # eq. 3.1 (True) or eq. 3.2 (False)
-    linear_solver: str = "direct"     # "direct" (SuperLU, reused) or "cg" (block-Jacobi CG)
+    linear_solver: str = "direct"     # "direct" (MUMPS), "superlu" (both reused) or "cg" (block-Jacobi CG)
     tolerance: float = 1e-11          # model ratio: mean |residual| / mean contact force
     max_newton: int = 60
     max_step: float = 0.1             # trust radius: largest centre move per Newton step, fraction of R
@@ -65,7 +67,7 @@ class Solution:
     newton_iterations: int = 0
     active_set_changes: int = 0       # contacts opened or closed, summed over Newton steps
     factorisations: int = 0
-    linear_iterations: int = 0        # CG iterations (0 for the direct solver)
+    linear_iterations: int = 0        # CG iterations (block-Jacobi, or preconditioned by an earlier factorisation)
     model_ratio: float = 0.0          # the model's own unbalanced ratio at the solution
     pinned: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # fully held particles
     held_dofs: int = 0                # dofs held fixed (no stiffness of their own)
@@ -213,46 +215,105 @@ def _held_dofs(h: sp.csr_matrix, net: Network, active: np.ndarray, rotations: bo
     return held.ravel()
 
 
-class _LinearSolver:
-    """H_ff dx = r on the free dofs: SuperLU reused while (active, pinned) repeat, or CG."""
+class LinearSolver:
+    """H_ff dx = r on the free dofs: a sparse factorisation ("direct": MUMPS LDLᵀ through
+    PETSc; "superlu": scipy's SuperLU), or block-Jacobi CG ("cg").
+
+    A factorisation is reused while (active, pinned) repeat. When they change, the last
+    factorisation first preconditions CG on the new matrix (a few contacts opened or
+    closed are a low-rank change, so this takes a few iterations); only if that fails
+    to converge in RECYCLE_ITERATIONS is the new matrix factorised."""
 
     def __init__(self, kind: str, cg_tolerance: float, pivot: float = 0.0):
         self.kind, self.cg_tolerance, self.pivot = kind, cg_tolerance, pivot
-        self.key, self.factor = None, None
+        self.key, self.factor, self.shape = None, None, None
         self.factorisations = self.iterations = 0
+
+    def stale(self):
+        """The matrices change (a new network): keep the factorisation, as a preconditioner only."""
+        self.key = None
 
     def solve(self, h: sp.csr_matrix, r: np.ndarray, key: bytes) -> np.ndarray:
         """The step; raises :class:`Mechanism` when h is singular for this right-hand side."""
         if self.kind == "cg":
-            return self._cg(h, r)
-        if key != self.key:
-            try:
-                # Symmetric ordering; threshold pivoting keeps an indefinite h (the exact
-                # Hessian of a compressed network) stable.
-                self.factor = spla.splu(h.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=self.pivot,
-                                        options={"SymmetricMode": True})
-            except RuntimeError:
-                raise Mechanism("the stiffness matrix is exactly singular") from None
-            self.key = key
-            self.factorisations += 1
-        return self.factor.solve(r)
+            return self._cg(h, r, self._block_jacobi(h), self.cg_tolerance)
+        dx = None
+        if key != self.key and self.factor is not None and self.shape == h.shape:
+            dx = self._cg(h, r, spla.LinearOperator(h.shape, self.factor), RECYCLE_TOLERANCE, RECYCLE_ITERATIONS)
+        if dx is None:
+            if key != self.key:
+                self.factor = _mumps(h) if self.kind == "direct" else _superlu(h, self.pivot)
+                self.key, self.shape = key, h.shape
+                self.factorisations += 1
+            dx = self.factor(r)
+        if not np.all(np.isfinite(dx)):
+            raise Mechanism("the stiffness matrix is numerically singular")
+        return dx
 
-    def _cg(self, h: sp.csr_matrix, r: np.ndarray) -> np.ndarray:
+    @staticmethod
+    def _block_jacobi(h: sp.csr_matrix) -> spla.LinearOperator:
         nb = h.shape[0] // 3
         inverse = np.linalg.inv(_diagonal_blocks(h))
-        precondition = spla.LinearOperator(h.shape, lambda v: np.einsum("kij,kj->ki", inverse,
-                                                                         v.reshape(nb, 3)).ravel())
+        return spla.LinearOperator(h.shape, lambda v: np.einsum("kij,kj->ki", inverse, v.reshape(nb, 3)).ravel())
+
+    def _cg(self, h, r, precondition, tolerance, max_iterations=None):
+        """Preconditioned CG to ``tolerance``; if it does not converge, None when
+        ``max_iterations`` is given, else raises Mechanism."""
         count = [0]
 
         def tick(_):
             count[0] += 1
 
-        dx, info = spla.cg(h, r, tol=self.cg_tolerance, atol=0.0, M=precondition,
-                           maxiter=min(20 * h.shape[0], CG_MAX_ITERATIONS), callback=tick)
+        dx, info = spla.cg(h, r, tol=tolerance, atol=0.0, M=precondition,
+                           maxiter=max_iterations or min(20 * h.shape[0], CG_MAX_ITERATIONS), callback=tick)
         self.iterations += count[0]
-        if info != 0:
-            raise Mechanism(f"CG did not converge in {count[0]} iterations")
-        return dx
+        if info == 0:
+            return dx
+        if max_iterations:
+            return None
+        raise Mechanism(f"CG did not converge in {count[0]} iterations")
+
+
+def _superlu(h: sp.csr_matrix, pivot: float):
+    """SuperLU with a symmetric ordering; threshold pivoting keeps an indefinite h (the
+    exact Hessian of a compressed network) stable."""
+    try:
+        lu = spla.splu(h.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=pivot,
+                       options={"SymmetricMode": True})
+    except RuntimeError:
+        raise Mechanism("the stiffness matrix is exactly singular") from None
+    return lu.solve
+
+
+def _mumps(h: sp.csr_matrix):
+    """MUMPS symmetric LDLᵀ (with pivoting, so an indefinite h is fine) on this rank."""
+    from petsc4py import PETSc
+
+    h = h.tocsr()
+    matrix = PETSc.Mat().createAIJ(size=h.shape, csr=(h.indptr, h.indices, h.data), comm=PETSc.COMM_SELF)
+    matrix.setOption(PETSc.Mat.Option.SYMMETRIC, True)
+    ksp = PETSc.KSP().create(PETSc.COMM_SELF)
+    ksp.setOperators(matrix)
+    ksp.setType("preonly")
+    pc = ksp.getPC()
+    pc.setType("cholesky")
+    pc.setFactorSolverType("mumps")
+    try:
+        ksp.setUp()
+    except PETSc.Error:
+        raise Mechanism("the stiffness matrix is exactly singular") from None
+    rhs, x = matrix.createVecLeft(), matrix.createVecRight()
+
+    def solve(r: np.ndarray) -> np.ndarray:
+        rhs.array[:] = r
+        try:
+            ksp.solve(rhs, x)
+        except PETSc.Error:
+            raise Mechanism("the stiffness matrix is singular (MUMPS solve failed)") from None
+        if ksp.getConvergedReason() < 0:
+            raise Mechanism("the stiffness matrix is singular (MUMPS factorisation failed)")
+        return x.array.copy()
+    return solve
 
 
 class Mechanism(Exception):
@@ -297,7 +358,7 @@ def _trust_step(exact, h, free, rhs, grad, modes, limit, sol) -> np.ndarray | No
     scale = sp.diags(np.where(free, np.maximum(h.diagonal(), 0.0), 0.0))
     shift = 0.0
     for _ in range(LM_TRIES):
-        solver = _LinearSolver("direct", 0.0, pivot=0.1)
+        solver = LinearSolver("direct", 0.0, pivot=0.1)
         matrix = _restrict(exact + shift * scale, free)
         try:
             dx = _excluding(lambda r: solver.solve(matrix, r, b"exact"), rhs, modes)
@@ -312,7 +373,7 @@ def _trust_step(exact, h, free, rhs, grad, modes, limit, sol) -> np.ndarray | No
     return None
 
 
-def _newton(p: _Problem, x: np.ndarray, settings: Settings, linear: _LinearSolver, sol: Solution,
+def _newton(p: _Problem, x: np.ndarray, settings: Settings, linear: LinearSolver, sol: Solution,
             rigid: np.ndarray | None = None) -> np.ndarray:
     """Semismooth Newton on Ψ. A few balls whose step exceeds max_step·R (a rotation,
     max_step rad) have contact arrangements the model cannot hold (e.g. three nearly
@@ -386,11 +447,13 @@ def _newton(p: _Problem, x: np.ndarray, settings: Settings, linear: _LinearSolve
 
 
 def solve(net: Network, force: np.ndarray, torque: np.ndarray | None = None,
-          settings: Settings = Settings(), rigid_modes: np.ndarray | None = None) -> Solution:
+          settings: Settings = Settings(), rigid_modes: np.ndarray | None = None,
+          linear: LinearSolver | None = None) -> Solution:
     """Minimise Ψ for the network under the unbalanced ``force`` (n, 3) (and ``torque``).
 
     ``rigid_modes`` (k, dofs), in the layout of ΔU, are motions the container cannot resist (the spin of a frictionless packing in a round tube): they are
-    excluded from the increment, not stiffened."""
+    excluded from the increment, not stiffened. ``linear``, the solver of an earlier
+    solve on a similar network, lends its factorisation as a preconditioner."""
     t0 = time.perf_counter()
     rot = settings.rotations
     n = net.n
@@ -400,7 +463,10 @@ def solve(net: Network, force: np.ndarray, torque: np.ndarray | None = None,
     if not np.all(np.isfinite(load)) or not np.all(np.isfinite(net.overlap)):
         raise EquilibriumError("non-finite load or overlap in the network")
     sol = Solution(du=np.zeros((n, 3)), dtheta=np.zeros((n, 3)), status="converged")
-    linear = _LinearSolver(settings.linear_solver, settings.cg_tolerance)
+    if linear is None or linear.kind != settings.linear_solver:
+        linear = LinearSolver(settings.linear_solver, settings.cg_tolerance)
+    linear.stale()
+    counts = linear.factorisations, linear.iterations
     p = _Problem(net, load, rot, settings.geometric)
     x = np.zeros(net.dofs(rot))
     rigid = None if rigid_modes is None or not len(rigid_modes) else np.asarray(rigid_modes, float)
@@ -408,7 +474,7 @@ def solve(net: Network, force: np.ndarray, torque: np.ndarray | None = None,
         x = _newton(p, x, settings, linear, sol, rigid)
         if rot and net.m:
             x = _coulomb(p, x, settings, linear, sol, rigid)
-    sol.factorisations, sol.linear_iterations = linear.factorisations, linear.iterations
+    sol.factorisations, sol.linear_iterations = linear.factorisations - counts[0], linear.iterations - counts[1]
     if net.m:
         x[:3 * n] = shorten_freed(net, x[:3 * n].reshape(n, 3)).ravel()
     sol.du = x[:3 * n].reshape(n, 3)
@@ -457,7 +523,7 @@ def trial_tangential_force(p: _Problem, x: np.ndarray) -> np.ndarray:
     return net.tangential_force + net.kt[:, None] * gamma
 
 
-def _coulomb(p: _Problem, x: np.ndarray, settings: Settings, linear: _LinearSolver, sol: Solution,
+def _coulomb(p: _Problem, x: np.ndarray, settings: Settings, linear: LinearSolver, sol: Solution,
              rigid: np.ndarray | None) -> np.ndarray:
     """Outer iteration: contacts beyond |V| ≤ μN slide at μN along their trial force."""
     net = p.net
@@ -476,7 +542,7 @@ def _coulomb(p: _Problem, x: np.ndarray, settings: Settings, linear: _LinearSolv
         direction = trial / np.maximum(size, 1e-300)[:, None]
         slide = limit[:, None] * direction - net.tangential_force
         p.set_stick(stick, slide)
-        linear.key = None
+        linear.stale()
         x = _newton(p, x, settings, linear, sol, rigid)
     return x
 

@@ -37,7 +37,7 @@ def plot_bench(results: dict, out: Path):
     """The accelerator benchmark: convergence per size, time against N, time against accuracy."""
     packings = list(results["sizes"])
     colours = {"liggghts": "k", "eq3.2": "tab:blue", "eq3.2-exact": "tab:purple", "eq3.1": "tab:orange",
-               "eq3.2-cg": "tab:green"}
+               "eq3.2-cg": "tab:green", "eq3.2-superlu": "tab:brown"}
     fig, axes = plt.subplots(1, len(packings), figsize=(4.6 * len(packings), 4.2), squeeze=False)
     for ax, n in zip(axes[0], packings):
         for method, trace in results["sizes"][n]["traces"].items():

@@ -94,3 +94,24 @@ def test_network_changing_at_every_push_falls_back_to_dynamics(tmp_path):
     assert not np.isnan(result["ratio"]) and result["steps"] <= 400 + 8
     assert np.all(np.isfinite(box.dem.positions()))
     box.dem.lmp.close()
+
+
+def test_open_near_contact_closes_in_one_push(tmp_path):
+    """Two balls pressed into a floor and a ceiling (overlaps 0.1 R), 0.05 R apart: the
+    open pair is in the pulled network (LIGGGHTS' lists at grown radii), so the solve
+    closes it. Three equal springs in series share the 0.15 R interference: each overlap
+    is 0.05 R, and LIGGGHTS' recomputed forces are balanced."""
+    length = 3.85 * R
+    x = np.array([[0.9 * R, 2 * R, 2 * R], [length - 0.9 * R, 2 * R, 2 * R]])
+    box = open_box(tmp_path, [length, 4 * R, 4 * R], x, R)
+    acc = box.accelerator("eq3.2")
+    state = acc.pull()
+    net = state.network
+    assert np.count_nonzero(~net.is_wall) == 1 and np.isclose(net.overlap[~net.is_wall][0], -0.05 * R, rtol=1e-9)
+    sol = solve(net, state.force)
+    acc.push(state, sol)
+    ratio, _ = acc.measure()
+    pairs, walls = acc.last
+    assert ratio < 1e-9
+    np.testing.assert_allclose(np.r_[pairs.overlap, walls.overlap], 0.05 * R, rtol=1e-9)
+    box.dem.lmp.close()

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
 from scipy.optimize import minimize
 
 from orchestrator.equilibrium import EquilibriumError, Settings, potential, solve
@@ -108,7 +110,7 @@ def test_cubic_lattice_under_uniform_load():
     f = 0.1 * KN * D0
     force = np.zeros((net.n, 3))
     force[:, 0] = -f
-    for solver in ("direct", "cg"):
+    for solver in ("direct", "superlu", "cg"):
         sol = solve(net, force, settings=Settings(linear_solver=solver))
         k = grid[:, 0]
         expected = -f / KN * (k + 1) * (nx - k) / 2
@@ -254,3 +256,21 @@ def test_bad_input_is_refused():
     force[0, 0] = np.nan
     with pytest.raises(EquilibriumError, match="non-finite"):
         solve(net, force)
+
+
+def test_factorisation_recycled_as_preconditioner():
+    """A changed matrix (two springs of a chain softened: a rank-2 change) is solved by CG
+    preconditioned with the old factorisation, without a new one, to the direct answer."""
+    from orchestrator.equilibrium import LinearSolver
+
+    n = 60
+    k = np.ones(n + 1)
+    chain = lambda k: sp.diags([k[:-1] + k[1:], -k[1:-1], -k[1:-1]], [0, 1, -1]).tocsr()  # noqa: E731
+    rhs = np.linspace(1.0, 2.0, n)
+    linear = LinearSolver("direct", 1e-12)
+    linear.solve(chain(k), rhs, b"first")
+    k[[10, 40]] = 0.5
+    changed = chain(k)
+    x = linear.solve(changed, rhs, b"second")
+    assert linear.factorisations == 1 and linear.iterations > 0
+    np.testing.assert_allclose(x, spla.spsolve(changed.tocsc(), rhs), rtol=1e-8)
