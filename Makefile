@@ -13,7 +13,7 @@ DEBIAN_PACKAGES = liggghts libliggghts-dev liggghts-doc python3-dolfinx python3-
 	python3-pytest python3-tqdm python3-pint python3-pydantic openmpi-bin libopenblas0-pthread
 STAMP = .cache/setup.stamp
 
-.PHONY: setup run test settle compress settle-mpi bench-accel clean
+.PHONY: setup run test settle compress settle-mpi bench-accel validate-fem clean
 setup: $(STAMP)
 $(STAMP): Makefile
 	@missing=$$(for p in $(DEBIAN_PACKAGES); do dpkg-query -W -f='$${Status}\n' $$p 2>/dev/null \
@@ -41,6 +41,10 @@ settle-mpi: setup
 # The accelerator against tuned pure LIGGGHTS at N = 2k, 10k, 40k (long: ~1 h; not a CI test).
 bench-accel: setup
 	$(PYTHON) -m orchestrator.bench $(BENCH_ARGS)
+
+# The tube model against analytic solutions (fine meshes; the tests run coarser ones).
+validate-fem: setup
+	$(PYTHON) -m fem.validate --out runs/validate-fem
 
 test: setup
 	$(PYTHON) -m pytest -q tests

@@ -1,0 +1,181 @@
+"""Elastic-plastic stainless steel at quadrature points: stress update and its tangent.
+
+Units: mm, N, MPa. Models, chosen by the scene (see :func:`choose_model`):
+
+- ``linear_elastic``: small strain, Hooke (the validation benchmarks of linear theory);
+- ``elastic``: hyperelastic, Kirchhoff stress τ = ½K(J² − 1) I + μ dev b̄ (the elastic
+  part of Simo's model; no yield stress in the scene);
+- ``small_strain_j2``: linear kinematics, J2 with radial return;
+- ``finite_strain_j2``: Simo's multiplicative J2 in b̄e (Simo & Hughes 1998, box 9.1),
+  the state being C̄p⁻¹ = F̄⁻¹ b̄e F̄⁻ᵀ in the reference frame, so it survives the large
+  rotations of push-bending.
+
+Isotropic hardening is Swift's σy(ε̄p) = K (ε0 + ε̄p)^n with ε0 = (σ0/K)^(1/n), so that
+σy(0) = σ0; n = 0 is perfectly plastic. The return map solves its scalar equation by
+Newton to round-off.
+
+Everything is vectorised over points: F (k, 3, 3) → first Piola–Kirchhoff P (k, 3, 3).
+The consistent tangent dP/dF is the exact derivative of that update, by the complex
+step (Im P(F + ih E_ij)/h, no cancellation), so no hand-derived tangent can disagree
+with the stress.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+STEP = 1e-30            # complex-step size (any tiny value: no subtraction, no round-off)
+RETURN_TOLERANCE = 1e-13  # relative, on the yield function
+RETURN_ITERATIONS = 30
+
+
+@dataclass(frozen=True)
+class Steel:
+    """Elastic constants and Swift hardening. ``yield_stress`` None: elastic only."""
+    young: float = 200e3                # MPa
+    poisson: float = 0.3
+    yield_stress: float | None = None   # σ0, MPa
+    strength: float = 0.0               # Swift K, MPa (0 with n = 0: perfectly plastic)
+    exponent: float = 0.0               # Swift n
+
+    def __post_init__(self):
+        checks = [("young", self.young > 0, "> 0"), ("poisson", -1 < self.poisson < 0.5, "in (-1, 0.5)"),
+                  ("yield_stress", self.yield_stress is None or self.yield_stress > 0, "> 0 or absent"),
+                  ("exponent", 0 <= self.exponent < 1, "in [0, 1)"),
+                  ("strength", self.exponent == 0 or self.yield_stress is None or self.strength > self.yield_stress,
+                   "> yield_stress when exponent > 0")]
+        for name, ok, allowed in checks:
+            if not ok:
+                raise ValueError(f"material.{name} = {getattr(self, name)!r}: must be {allowed}")
+
+    @property
+    def shear(self) -> float:
+        return self.young / (2 * (1 + self.poisson))
+
+    @property
+    def bulk(self) -> float:
+        return self.young / (3 * (1 - 2 * self.poisson))
+
+    def flow_stress(self, eps_p):
+        """σy(ε̄p) (MPa); works on real or complex arrays."""
+        if self.exponent == 0:
+            return self.yield_stress + 0 * eps_p
+        e0 = (self.yield_stress / self.strength) ** (1 / self.exponent)
+        return self.strength * (e0 + eps_p) ** self.exponent
+
+    def hardening(self, eps_p):
+        """dσy/dε̄p (MPa)."""
+        if self.exponent == 0:
+            return 0 * eps_p
+        e0 = (self.yield_stress / self.strength) ** (1 / self.exponent)
+        return self.strength * self.exponent * (e0 + eps_p) ** (self.exponent - 1)
+
+
+MODELS = ("linear_elastic", "elastic", "small_strain_j2", "finite_strain_j2")
+
+
+def choose_model(steel: Steel, large_rotations: bool) -> str:
+    """Only what the scene needs: no plasticity without a yield stress; finite strain
+    where rotations are large (push-bending), small strain otherwise."""
+    if steel.yield_stress is None:
+        return "elastic"
+    return "finite_strain_j2" if large_rotations else "small_strain_j2"
+
+
+@dataclass
+class State:
+    """Internal variables per point: ``plastic`` (k, 3, 3) is C̄p⁻¹ (finite strain) or the
+    plastic strain εp (small strain); ``eps_p`` (k,) the equivalent plastic strain."""
+    plastic: np.ndarray
+    eps_p: np.ndarray
+
+    @classmethod
+    def initial(cls, k: int, model: str) -> "State":
+        plastic = np.tile(np.eye(3), (k, 1, 1)) if model == "finite_strain_j2" else np.zeros((k, 3, 3))
+        return cls(plastic, np.zeros(k))
+
+    def copy(self) -> "State":
+        return State(self.plastic.copy(), self.eps_p.copy())
+
+
+def _dev(a):
+    return a - np.trace(a, axis1=1, axis2=2)[:, None, None] / 3 * np.eye(3)
+
+
+def _norm(a):
+    """Frobenius norm, complex-analytic (no conjugate)."""
+    return np.sqrt(np.einsum("kij,kij->k", a, a))
+
+
+def _radial_return(steel: Steel, s_trial, eps_p, two_mu):
+    """Δγ ≥ 0 with |s_tr| − two_mu Δγ − √(2/3) σy(ε̄p + √(2/3) Δγ) = 0 where the trial
+    state is plastic; returns (Δγ, plastic mask)."""
+    c = np.sqrt(2 / 3)
+    size = _norm(s_trial)
+    f_trial = size - c * steel.flow_stress(eps_p)
+    plastic = f_trial.real > RETURN_TOLERANCE * c * steel.yield_stress
+    dg = np.zeros_like(size)
+    if not plastic.any():
+        return dg, plastic
+    s, e, m = size[plastic], eps_p[plastic], two_mu[plastic] if np.ndim(two_mu) else two_mu
+    g = np.zeros_like(s)
+    for _ in range(RETURN_ITERATIONS):
+        f = s - m * g - c * steel.flow_stress(e + c * g)
+        g = g + f / (m + 2 / 3 * steel.hardening(e + c * g))
+        if np.all(np.abs(f.real) <= RETURN_TOLERANCE * c * steel.yield_stress):
+            break
+    dg[plastic] = g
+    return dg, plastic
+
+
+def update(steel: Steel, model: str, F: np.ndarray, state: State) -> tuple[np.ndarray, State]:
+    """First Piola–Kirchhoff stress P (k, 3, 3) at deformation gradients F from the
+    committed ``state``, and the trial state to commit if the increment is accepted."""
+    K, mu = steel.bulk, steel.shear
+    eye = np.eye(3)
+    if model in ("small_strain_j2", "linear_elastic"):
+        eps = 0.5 * (F + np.swapaxes(F, 1, 2)) - eye
+        tr = np.trace(eps, axis1=1, axis2=2)
+        s_trial = 2 * mu * (_dev(eps) - state.plastic)
+        plastic_strain, eps_p = state.plastic, state.eps_p
+        if model == "small_strain_j2":
+            dg, _ = _radial_return(steel, s_trial, state.eps_p, 2 * mu)
+            n = s_trial / np.where(_norm(s_trial) == 0, 1.0, _norm(s_trial))[:, None, None]
+            plastic_strain = state.plastic + dg[:, None, None] * n
+            eps_p = state.eps_p + np.sqrt(2 / 3) * dg
+            s_trial = s_trial - 2 * mu * dg[:, None, None] * n
+        sigma = K * tr[:, None, None] * eye + s_trial
+        return sigma, State(plastic_strain, eps_p)
+    J = np.linalg.det(F)
+    Fbar = F * (J ** (-1 / 3))[:, None, None]
+    be = Fbar @ state.plastic @ np.swapaxes(Fbar, 1, 2)
+    Ie = np.trace(be, axis1=1, axis2=2) / 3
+    s = mu * _dev(be)
+    eps_p = state.eps_p
+    if model == "finite_strain_j2":
+        mu_bar = mu * Ie
+        dg, _ = _radial_return(steel, s, state.eps_p, 2 * mu_bar)
+        size = _norm(s)
+        n = s / np.where(size == 0, 1.0, size)[:, None, None]
+        s = s - 2 * mu_bar[:, None, None] * dg[:, None, None] * n
+        eps_p = state.eps_p + np.sqrt(2 / 3) * dg
+        be = s / mu + Ie[:, None, None] * eye
+    tau = (0.5 * K * (J ** 2 - 1))[:, None, None] * eye + s
+    Finv = np.linalg.inv(F)
+    P = tau @ np.swapaxes(Finv, 1, 2)
+    plastic = Finv @ be @ np.swapaxes(Finv, 1, 2) * (J ** (2 / 3))[:, None, None] \
+        if model == "finite_strain_j2" else state.plastic
+    return P, State(plastic, eps_p)
+
+
+def tangent(steel: Steel, model: str, F: np.ndarray, state: State) -> tuple[np.ndarray, np.ndarray, State]:
+    """(P, A = dP/dF (k, 3, 3, 3, 3) with A[:, i, j, k, l] = ∂P_ij/∂F_kl, trial state)."""
+    P, trial = update(steel, model, F, state)
+    A = np.empty(F.shape + (3, 3))
+    for k in range(3):
+        for l in range(3):
+            Fc = F.astype(complex)
+            Fc[:, k, l] += 1j * STEP
+            A[:, :, :, k, l] = update(steel, model, Fc, state)[0].imag / STEP
+    return P, A, trial

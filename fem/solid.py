@@ -1,0 +1,231 @@
+"""The deforming solid in dolfinx: P2 displacement on a straight-sided hex8 mesh.
+
+Units: mm, N, MPa. Total Lagrangian: the mesh is the reference configuration and
+u the displacement. At every quadrature point the stress update of
+:mod:`fem.material` gives the first Piola–Kirchhoff stress P and its exact tangent
+A = dP/dF; both live in quadrature spaces, so the weak forms are just
+
+    residual  R(u; v) = ∫ P : ∇v dX − (loads) + (penalty terms, e.g. the die)
+    jacobian  J(u; w, v) = ∫ (A : ∇w) : ∇v dX + (their derivatives)
+
+Newton with backtracking on ‖R‖ solves an increment; a failed increment is undone
+by :meth:`Solid.restore`. The linear solver is MUMPS (LU), rebuilt after a failure.
+Why P2 on hex8 with one layer: it bends a thin wall correctly (P1 locks; see
+../shared/notes/dolfinx-0.5-tube-facts.md).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import basix
+import numpy as np
+import ufl
+from dolfinx import fem
+from dolfinx.fem import petsc as fpetsc
+from mpi4py import MPI
+from petsc4py import PETSc
+
+from fem.material import State, Steel, tangent, update
+
+QUADRATURE_DEGREE = 4       # 3 × 3 × 3 Gauss points per hex: full integration of Q2
+
+
+@dataclass
+class NewtonReport:
+    converged: bool
+    iterations: int
+    residual: float               # N, final ‖R‖ on the free dofs
+    reference: float              # N, the scale the relative tolerance applies to
+    halvings: int = 0             # line-search step halvings over the increment
+    time_s: float = 0.0
+    history: list[float] = field(default_factory=list)
+
+
+class Solid:
+    """Displacement, stress state and forms of one deformable body."""
+
+    def __init__(self, mesh, facets, steel: Steel, model: str, comm: MPI.Comm | None = None):
+        self.mesh, self.facets, self.steel, self.model = mesh, facets, steel, model
+        self.comm = comm or mesh.comm
+        self.V = fem.VectorFunctionSpace(mesh, ("Lagrange", 2))
+        self.u = fem.Function(self.V, name="displacement")
+        cell = mesh.ufl_cell()
+        q = dict(quad_scheme="default")
+        self.stress = fem.Function(fem.FunctionSpace(
+            mesh, ufl.TensorElement("Quadrature", cell, QUADRATURE_DEGREE, shape=(3, 3), **q)))
+        self.stiffness = fem.Function(fem.FunctionSpace(
+            mesh, ufl.TensorElement("Quadrature", cell, QUADRATURE_DEGREE, shape=(9, 9), **q)))
+        points, self.weights = basix.make_quadrature(basix.CellType.hexahedron, QUADRATURE_DEGREE)
+        self.nq = len(self.weights)
+        imap = mesh.topology.index_map(3)
+        self.cells = np.arange(imap.size_local + imap.num_ghosts, dtype=np.int32)
+        self.deformation = fem.Expression(ufl.Identity(3) + ufl.grad(self.u), points)
+        self._stress_dofs = self.stress.function_space.dofmap.list.array.reshape(len(self.cells), self.nq)
+        self._stiffness_dofs = self.stiffness.function_space.dofmap.list.array.reshape(len(self.cells), self.nq)
+        self.state = State.initial(len(self.cells) * self.nq, model)
+        self.trial = self.state
+        self.dx = ufl.Measure("dx", domain=mesh, metadata={"quadrature_degree": QUADRATURE_DEGREE})
+        self.ds = ufl.Measure("ds", domain=mesh, subdomain_data=facets)   # facets may be None
+        self.v, self.w = ufl.TestFunction(self.V), ufl.TrialFunction(self.V)
+        self.extra_residual = []       # UFL terms in (u, v), e.g. pressure or die contact
+        self.bcs: list = []
+        self.point_forces = np.zeros_like(self.u.x.array)   # nodal external forces (N), Function layout
+        self._saved = None
+        self._forms = None
+        self._solver = None
+
+    # --- forms ---------------------------------------------------------------------
+
+    def fix(self, component: int, tag: int | None = None, where=None, value: float = 0.0) -> fem.Function:
+        """Prescribe u_component = ``value`` on the facets with ``tag``, or at the dofs
+        whose reference coordinates x (3, k) satisfy ``where(x)``. Returns the prescribed
+        field, to change the value between increments."""
+        sub, _ = self.V.sub(component).collapse()
+        if where is None:
+            dofs = fem.locate_dofs_topological((self.V.sub(component), sub), 2, self.facets.find(tag))
+        else:
+            dofs = fem.locate_dofs_geometrical((self.V.sub(component), sub), where)
+        g = fem.Function(sub)
+        g.x.array[:] = value
+        bc = fem.dirichletbc(g, dofs, self.V.sub(component))
+        self.bcs.append(bc)
+        self._forms = None
+        return g
+
+    def add_residual(self, term):
+        """Add a UFL form in (self.u, self.v) to the residual (its tangent is derived)."""
+        self.extra_residual.append(term)
+        self._forms = None
+
+    def _compile(self):
+        grad_v, grad_w = ufl.grad(self.v), ufl.grad(self.w)
+        flat = lambda g: ufl.as_vector([g[i, j] for i in range(3) for j in range(3)])  # noqa: E731
+        residual = ufl.inner(self.stress, grad_v) * self.dx
+        jacobian = ufl.inner(ufl.dot(self.stiffness, flat(grad_w)), flat(grad_v)) * self.dx
+        for term in self.extra_residual:
+            residual += term
+            jacobian += ufl.derivative(term, self.u, self.w)
+        self._forms = fem.form(residual), fem.form(jacobian)
+
+    # --- material at the quadrature points -----------------------------------------------
+
+    def _deformation_gradients(self) -> np.ndarray:
+        return self.deformation.eval(self.cells).reshape(-1, 3, 3)
+
+    def update_stress(self, with_tangent: bool):
+        """P (and A) at every quadrature point from the present u and the committed state."""
+        F = self._deformation_gradients()
+        if with_tangent:
+            P, A, self.trial = tangent(self.steel, self.model, F, self.state)
+            self.stiffness.x.array.reshape(-1, 81)[self._stiffness_dofs.ravel()] = A.reshape(-1, 81)
+        else:
+            P, self.trial = update(self.steel, self.model, F, self.state)
+        self.stress.x.array.reshape(-1, 9)[self._stress_dofs.ravel()] = P.reshape(-1, 9)
+
+    # --- Newton ----------------------------------------------------------------------
+
+    def _residual(self) -> PETSc.Vec:
+        residual, jacobian = self._forms
+        b = fpetsc.assemble_vector(residual)
+        with b.localForm() as local:
+            local.array[:] -= self.point_forces
+        fpetsc.apply_lifting(b, [jacobian], [self.bcs], x0=[self.u.vector], scale=-1.0)
+        b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        fem.set_bc(b, self.bcs, self.u.vector, -1.0)
+        return b
+
+    def _free_norm(self, b: PETSc.Vec) -> float:
+        """‖R‖ without the Dirichlet rows (those hold the boundary-value error, not force)."""
+        r = b.array_r.copy()
+        for bc in self.bcs:
+            r[bc.dof_indices()[0][bc.dof_indices()[0] < len(r)]] = 0.0
+        return float(np.sqrt(self.comm.allreduce(np.dot(r, r), op=MPI.SUM)))
+
+    def _linear_solver(self, A: PETSc.Mat) -> PETSc.KSP:
+        if self._solver is None:
+            ksp = PETSc.KSP().create(self.comm)
+            ksp.setType("preonly")
+            ksp.getPC().setType("lu")
+            ksp.getPC().setFactorSolverType("mumps")
+            self._solver = ksp
+        self._solver.setOperators(A)
+        return self._solver
+
+    def newton(self, rtol: float = 1e-9, atol: float = 1e-8, max_iterations: int = 25,
+               scale: float = 0.0, halvings: int = 6) -> NewtonReport:
+        """Solve R(u) = 0 from the present u. Converged when ‖R‖ ≤ max(atol, rtol·ref),
+        ref = max(‖R‖ at the first iteration, ``scale``); atol stays above the residual
+        floor of the assembly (~1e-8 N, see the facts note). Backtracking halves the
+        step while ‖R‖ does not decrease."""
+        t0 = time.perf_counter()
+        if self._forms is None:
+            self._compile()
+        _, jacobian = self._forms
+        self.update_stress(with_tangent=True)
+        b = self._residual()
+        norm = self._free_norm(b)
+        report = NewtonReport(False, 0, norm, max(norm, scale), history=[norm])
+        tol = max(atol, rtol * report.reference)
+        dx = self.u.vector.duplicate()
+        while norm > tol and report.iterations < max_iterations:
+            A = fpetsc.assemble_matrix(jacobian, self.bcs)
+            A.assemble()
+            ksp = self._linear_solver(A)
+            ksp.solve(b, dx)
+            if ksp.getConvergedReason() < 0 or not np.all(np.isfinite(dx.array_r)):
+                break
+            start = self.u.x.array.copy()
+            step = 1.0
+            for _ in range(halvings + 1):
+                self.u.x.array[:] = start
+                self.u.vector.axpy(-step, dx)
+                self.u.x.scatter_forward()
+                self.update_stress(with_tangent=False)
+                b_new = self._residual()
+                new = self._free_norm(b_new)
+                if np.isfinite(new) and (new < norm or step < 0.5 ** halvings):
+                    break
+                step *= 0.5
+                report.halvings += 1
+            report.iterations += 1
+            if not np.isfinite(new):
+                break
+            b, norm = b_new, new
+            report.history.append(norm)
+            self.update_stress(with_tangent=True)
+        report.residual, report.converged = norm, bool(norm <= tol)
+        report.time_s = time.perf_counter() - t0
+        if not report.converged:
+            self._solver = None      # a failed factorisation state is not reused (facts note)
+        return report
+
+    # --- increments ----------------------------------------------------------------------
+
+    def save(self):
+        """Remember u and the committed state: the start of an increment."""
+        self._saved = (self.u.x.array.copy(), self.state.copy())
+
+    def restore(self):
+        """Back to the last :meth:`save` (a failed increment)."""
+        u, state = self._saved
+        self.u.x.array[:] = u
+        self.state = state.copy()
+
+    def commit(self):
+        """Accept the increment: the trial state becomes the committed one."""
+        self.state = self.trial
+
+    # --- post-processing -----------------------------------------------------------------
+
+    def virtual_work(self, w: fem.Function) -> float:
+        """∫ P : ∇w dX − f_point · w (N·mm per unit w): with w = e on a face's dofs and 0
+        elsewhere, the reaction force of that face along e."""
+        local = fem.assemble_scalar(fem.form(ufl.inner(self.stress, ufl.grad(w)) * self.dx))
+        n = self.V.dofmap.index_map.size_local * self.V.dofmap.index_map_bs
+        local -= float(np.dot(self.point_forces[:n], w.x.array[:n]))
+        return self.comm.allreduce(local, op=MPI.SUM)
+
+    def equivalent_plastic_strain(self) -> np.ndarray:
+        """ε̄p per quadrature point, shape (cells, nq)."""
+        return self.state.eps_p.reshape(len(self.cells), self.nq)

@@ -1,0 +1,123 @@
+"""The tube blank for the FEM: a structured hexahedral (hex8) mesh of a straight tube, from gmsh.
+
+Units: whatever the radii and length are given in (the FEM uses mm). The axis runs
+along +x from x = ``start``; z = 0 is the bend plane, so the half model keeps z ≥ 0.
+Facet tags name the surfaces the FEM needs: the inner wall (particles), the outer
+wall (die), the rear end (punch), the front end and, for the half model, the cut.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import gmsh
+from mpi4py import MPI
+
+INNER, OUTER, REAR, FRONT, SYMMETRY = 1, 2, 3, 4, 5
+TAG_NAMES = {INNER: "inner", OUTER: "outer", REAR: "rear", FRONT: "front", SYMMETRY: "symmetry"}
+
+
+@dataclass(frozen=True)
+class Blank:
+    """A straight tube: outer radius, wall thickness, length and elements (around the
+    full circumference, through the wall, along the axis)."""
+    outer_radius: float
+    thickness: float
+    length: float
+    around: int = 64
+    through: int = 1
+    along: int = 60
+    start: float = 0.0
+    half: bool = False
+
+    def __post_init__(self):
+        checks = [("outer_radius", self.outer_radius > 0, "> 0"),
+                  ("thickness", 0 < self.thickness < self.outer_radius, f"in (0, outer_radius = {self.outer_radius})"),
+                  ("length", self.length > 0, "> 0"),
+                  ("around", self.around >= 8 and self.around % 4 == 0, "a multiple of 4, ≥ 8"),
+                  ("through", self.through >= 1, "≥ 1"), ("along", self.along >= 1, "≥ 1")]
+        for name, ok, allowed in checks:
+            if not ok:
+                raise ValueError(f"blank.{name} = {getattr(self, name)!r}: must be {allowed}")
+
+    @property
+    def inner_radius(self) -> float:
+        return self.outer_radius - self.thickness
+
+
+def build(blank: Blank, comm: MPI.Comm = MPI.COMM_WORLD):
+    """(dolfinx mesh, facet tags) of the blank; built by gmsh on rank 0, distributed."""
+    from dolfinx.io import gmshio
+
+    gmsh.initialize(["gmsh", "-v", "0"])
+    try:
+        gmsh.model.add("blank")
+        if comm.rank == 0:
+            _geometry(blank)
+        mesh, _, facets = gmshio.model_to_mesh(gmsh.model, comm, 0, gdim=3)
+    finally:
+        gmsh.finalize()
+    return mesh, facets
+
+
+def _geometry(blank: Blank):
+    """Quarter (or, for the half model, the z ≥ 0 half of the) annulus sectors in the
+    plane x = start, transfinite and recombined, extruded along x in layers."""
+    geo = gmsh.model.geo
+    ri, ro, x0 = blank.inner_radius, blank.outer_radius, blank.start
+    sectors = 2 if blank.half else 4
+    # Angles from the +y axis towards +z, so the half model (z ≥ 0) is θ ∈ [0, π].
+    angles = [k * math.pi / 2 for k in range(sectors + 1)]
+    if not blank.half:
+        angles = angles[:-1]
+    centre = geo.addPoint(x0, 0, 0)
+    inner = [geo.addPoint(x0, ri * math.cos(a), ri * math.sin(a)) for a in angles]
+    outer = [geo.addPoint(x0, ro * math.cos(a), ro * math.sin(a)) for a in angles]
+    spokes = [geo.addLine(i, o) for i, o in zip(inner, outer)]
+    faces, inner_arcs, outer_arcs = [], [], []
+    per_sector = blank.around // 4
+    for k in range(sectors):
+        k1 = (k + 1) % len(inner)
+        a_in = geo.addCircleArc(inner[k], centre, inner[k1])
+        a_out = geo.addCircleArc(outer[k], centre, outer[k1])
+        loop = geo.addCurveLoop([spokes[k], a_out, -spokes[k1], -a_in])
+        faces.append(geo.addPlaneSurface([loop]))
+        inner_arcs.append(a_in)
+        outer_arcs.append(a_out)
+        for arc in (a_in, a_out):
+            geo.mesh.setTransfiniteCurve(arc, per_sector + 1)
+    for s in spokes:
+        geo.mesh.setTransfiniteCurve(s, blank.through + 1)
+    for f in faces:
+        geo.mesh.setTransfiniteSurface(f)
+        geo.mesh.setRecombine(2, f)
+    out = geo.extrude([(2, f) for f in faces], blank.length, 0, 0, numElements=[blank.along], recombine=True)
+    geo.synchronize()
+    # extrude returns, per face: top, volume, then the lateral surfaces in the order of
+    # the face's boundary curves: spoke k, outer arc, spoke k+1, inner arc.
+    volumes, front, outer_s, inner_s, cut = [], [], [], [], []
+    for k in range(sectors):
+        top, vol, s0, s_out, s1, s_in = out[6 * k: 6 * k + 6]
+        front.append(top[1])
+        volumes.append(vol[1])
+        outer_s.append(s_out[1])
+        inner_s.append(s_in[1])
+        if blank.half and k == 0:
+            cut.append(s0[1])
+        if blank.half and k == sectors - 1:
+            cut.append(s1[1])
+    gmsh.model.addPhysicalGroup(3, volumes, 1)
+    for tag, surfaces in ((INNER, inner_s), (OUTER, outer_s), (REAR, faces), (FRONT, front), (SYMMETRY, cut)):
+        if surfaces:
+            gmsh.model.addPhysicalGroup(2, surfaces, tag)
+            gmsh.model.setPhysicalName(2, tag, TAG_NAMES[tag])
+    gmsh.model.mesh.generate(3)
+
+
+def area(mesh, facets, tag: int) -> float:
+    """Area of the facets with ``tag``, over all ranks."""
+    import ufl
+    from dolfinx import fem
+
+    ds = ufl.Measure("ds", domain=mesh, subdomain_data=facets)
+    return mesh.comm.allreduce(fem.assemble_scalar(fem.form(1.0 * ds(tag))), op=MPI.SUM)

@@ -1,0 +1,14 @@
+"""The tube model against analytic solutions, on the coarser meshes of ``make test``
+(``make validate-fem`` runs the finer ones). Units mm, N, MPa."""
+from __future__ import annotations
+
+import pytest
+
+from fem import benchmarks
+from fem.validate import BENCHMARKS
+
+
+@pytest.mark.parametrize("name", BENCHMARKS)
+def test_benchmark_within_tolerance(name):
+    record = getattr(benchmarks, name)(fine=False)
+    assert record["passed"], record

@@ -1,0 +1,80 @@
+"""The stress update at quadrature points (no FEM): against a 1D return map, its own
+finite differences, and objectivity. Units mm, N, MPa."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from fem.benchmarks import STAINLESS as STEEL, one_d_return_map, strain_cycle
+from fem.material import State, Steel, tangent, update
+
+
+
+def uniaxial(steel: Steel, model: str, strains: np.ndarray) -> np.ndarray:
+    """σ11 along an axial strain history with σ22 = σ33 = 0, by Newton on the lateral
+    stretches with the complex-step tangent."""
+    state = State.initial(1, model)
+    lateral, out = 1.0, []
+    for eps in strains:
+        for _ in range(30):
+            F = np.diag([1 + eps, lateral, lateral])[None]
+            P, A, trial = tangent(steel, model, F, state)
+            r = P[0, 1, 1]
+            if abs(r) < 1e-11 * steel.yield_stress:
+                break
+            lateral -= r / (A[0, 1, 1, 1, 1] + A[0, 1, 1, 2, 2])
+        state = trial
+        out.append(P[0, 0, 0])
+    return np.array(out)
+
+
+def test_small_strain_j2_uniaxial_matches_1d_return_map():
+    strains = strain_cycle(0.01, 40)
+    np.testing.assert_allclose(uniaxial(STEEL, "small_strain_j2", strains), one_d_return_map(STEEL, strains),
+                               rtol=0, atol=1e-8 * STEEL.yield_stress)
+
+
+def test_finite_strain_j2_uniaxial_approaches_small_strain_at_small_strain():
+    """At 0.3 % strain the kinematic difference is O(ε): below 1 % of the stress."""
+    strains = strain_cycle(0.003, 20)
+    small = uniaxial(STEEL, "small_strain_j2", strains)
+    large = uniaxial(STEEL, "finite_strain_j2", strains)
+    assert np.abs(large - small).max() < 0.01 * np.abs(small).max()
+
+
+@pytest.mark.parametrize("model", ["elastic", "small_strain_j2", "finite_strain_j2"])
+def test_complex_step_tangent_matches_finite_differences(model):
+    rng = np.random.default_rng(0)
+    F = np.eye(3) + 0.02 * rng.standard_normal((5, 3, 3))
+    state = State.initial(5, model)
+    _, state = update(STEEL, model, np.eye(3) + 0.01 * rng.standard_normal((5, 3, 3)), state)
+    _, A, _ = tangent(STEEL, model, F, state)
+    h = 1e-7
+    for k, l in [(0, 0), (0, 1), (2, 1)]:
+        dF = np.zeros((3, 3))
+        dF[k, l] = h
+        fd = (update(STEEL, model, F + dF, state)[0] - update(STEEL, model, F - dF, state)[0]) / (2 * h)
+        np.testing.assert_allclose(A[:, :, :, k, l], fd, rtol=1e-5, atol=1e-6 * STEEL.young)
+
+
+def test_finite_strain_j2_is_objective():
+    """A rigid rotation superposed at every step rotates P and leaves ε̄p unchanged."""
+    rng = np.random.default_rng(1)
+    a, b = State.initial(3, "finite_strain_j2"), State.initial(3, "finite_strain_j2")
+    stretch = np.eye(3) + 0.08 * np.array([[1, 0.3, 0], [0.3, -0.5, 0], [0, 0, -0.5]])
+    for t in np.linspace(0.1, 1.0, 10):
+        F = np.eye(3) + t * (stretch - np.eye(3)) + 0.001 * rng.standard_normal((3, 3))
+        angle = 1.5 * t
+        Q = np.array([[np.cos(angle), -np.sin(angle), 0], [np.sin(angle), np.cos(angle), 0], [0, 0, 1]])
+        Pa, a = update(STEEL, "finite_strain_j2", np.broadcast_to(F, (3, 3, 3)).copy(), a)
+        Pb, b = update(STEEL, "finite_strain_j2", np.broadcast_to(Q @ F, (3, 3, 3)).copy(), b)
+        np.testing.assert_allclose(Pb, Q @ Pa, atol=1e-9 * STEEL.yield_stress)
+    assert a.eps_p.min() > 0.01
+    np.testing.assert_allclose(b.eps_p, a.eps_p, rtol=1e-12)
+
+
+def test_bad_material_names_the_field():
+    with pytest.raises(ValueError, match="material.poisson"):
+        Steel(poisson=0.5)
+    with pytest.raises(ValueError, match="material.strength"):
+        Steel(yield_stress=230.0, strength=100.0, exponent=0.3)
