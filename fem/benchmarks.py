@@ -36,6 +36,33 @@ def _values(solid: Solid) -> np.ndarray:
     return solid.u.x.array.reshape(-1, 3)
 
 
+def _hold_open_tube(solid: Solid, half: bool):
+    """An open-ended tube held without restraining its expansion: u_x = 0 on the rear
+    face, and on it u_y = 0 where y = 0 and (full tube) u_z = 0 where z = 0; the half
+    model has u_z = 0 on its cut."""
+    solid.fix(0, REAR)
+    solid.fix(1, where=lambda x: np.isclose(x[1], 0.0) & np.isclose(x[0], 0.0))
+    if half:
+        solid.fix(2, SYMMETRY)
+    else:
+        solid.fix(2, where=lambda x: np.isclose(x[2], 0.0) & np.isclose(x[0], 0.0))
+
+
+def half_model(fine: bool = True) -> dict:
+    """The half model on the bend plane against the full tube: cantilever deflection
+    and die force (error: the larger relative difference)."""
+    t0 = time.perf_counter()
+    records = {(name, half): fn(fine, half) for name, fn in (("cantilever", cantilever_tube), ("die", die_contact))
+               for half in (True, False)}
+    cantilever = records["cantilever", True]["deflection_mm"] / records["cantilever", False]["deflection_mm"] - 1
+    die = records["die", True]["die_force_N"] / records["die", False]["die_force_N"] - 1
+    worst = max(cantilever, die, key=abs)
+    return {"name": "half_model", "error": float(worst), "tolerance": 0.01,
+            "dofs": records["cantilever", True]["dofs"], "dofs_full": records["cantilever", False]["dofs"],
+            "time_s": time.perf_counter() - t0, "passed": bool(abs(worst) <= 0.01),
+            "cantilever_difference": float(cantilever), "die_force_difference": float(die)}
+
+
 def pressurised_cylinder(fine: bool = True) -> dict:
     """Open-ended tube under internal pressure p: radial displacement at the wall's
     vertex nodes against Lamé (plane stress in the axial direction). Half model (z ≥ 0)."""
@@ -44,9 +71,7 @@ def pressurised_cylinder(fine: bool = True) -> dict:
     blank = Blank(D / 2, T, length, around=64, along=20 if fine else 6, half=True)
     mesh, facets = build(blank)
     solid = Solid(mesh, facets, ELASTIC, "linear_elastic")
-    solid.fix(0, REAR)
-    solid.fix(2, SYMMETRY)
-    solid.fix(1, where=lambda x: np.isclose(x[1], 0.0) & np.isclose(x[0], 0.0))
+    _hold_open_tube(solid, True)
     n = ufl.FacetNormal(mesh)
     solid.add_residual(p * ufl.dot(n, solid.v) * solid.ds(INNER))
     report = solid.newton()
@@ -60,25 +85,26 @@ def pressurised_cylinder(fine: bool = True) -> dict:
     return _record("pressurised_cylinder", err, 0.005, solid, t0, newton_iterations=report.iterations)
 
 
-def cantilever_tube(fine: bool = True) -> dict:
+def cantilever_tube(fine: bool = True, half: bool = True) -> dict:
     """Tube clamped at the rear, shear force Q at the free end, applied as the shear
     flow of beam theory (τ = Q sin θ/(π R t) along the wall, θ from the bending
     plane's top fibre): tip deflection against Timoshenko, δ = QL³/3EI + QL/(κGA),
     κ = 0.531 for a thin tube. A uniform end traction would also ovalise the end
-    section, which beam theory does not know. Half model on the bending plane."""
+    section, which beam theory does not know. Half model on the bending plane (Q/2)."""
     t0 = time.perf_counter()
-    length, Q = 150.0, 1.0
-    blank = Blank(D / 2, T, length, around=64, along=50 if fine else 16, half=True)
+    length, Q = 150.0, 0.5 if half else 1.0
+    blank = Blank(D / 2, T, length, around=64, along=50 if fine else 16, half=half)
     mesh, facets = build(blank)
     solid = Solid(mesh, facets, ELASTIC, "linear_elastic")
     for c in range(3):
         solid.fix(c, REAR)
-    solid.fix(2, SYMMETRY)
+    if half:
+        solid.fix(2, SYMMETRY)
     ro, ri = blank.outer_radius, blank.inner_radius
     X = ufl.SpatialCoordinate(mesh)
     r = ufl.sqrt(X[1] ** 2 + X[2] ** 2)
     sin, cos = X[2] / r, X[1] / r
-    traction = Q / (math.pi * (ro + ri) / 2 * T) * sin * ufl.as_vector([0.0, -sin, cos])
+    traction = (1.0 / (math.pi * (ro + ri) / 2 * T)) * sin * ufl.as_vector([0.0, -sin, cos])
     solid.add_residual(-ufl.dot(traction, solid.v) * solid.ds(FRONT))
     report = solid.newton()
     x, u = _dof_points(solid), _values(solid)
@@ -87,9 +113,9 @@ def cantilever_tube(fine: bool = True) -> dict:
     inertia = math.pi * (ro ** 4 - ri ** 4) / 4
     shear = E / (2 * (1 + NU))
     area = math.pi * (ro ** 2 - ri ** 2)
-    expected = Q * length ** 3 / (3 * E * inertia) + Q * length / (0.531 * shear * area)
+    expected = length ** 3 / (3 * E * inertia) + length / (0.531 * shear * area)
     return _record("cantilever_tube", deflection / expected - 1, 0.01, solid, t0,
-                   newton_iterations=report.iterations)
+                   newton_iterations=report.iterations, deflection_mm=deflection, half_model=half)
 
 
 def line_load(solid: Solid, on_line: np.ndarray, along: np.ndarray, force_per_length: np.ndarray):
@@ -187,38 +213,37 @@ def uniaxial_hardening(fine: bool = True) -> dict:
                    newton_iterations=int(sum(iterations)))
 
 
-def die_contact(fine: bool = True) -> dict:
+def die_contact(fine: bool = True, half: bool = True) -> dict:
     """An open-ended tube expanded by internal pressure into a rigid straight bore with
     a radial gap (half the free expansion; frictionless, so the axial Poisson slide is
     free). Against Lamé with u(ro) = gap: the die's normal force, and the outer wall
-    held at the gap within the penalty's penetration."""
+    held at the gap within the penalty's penetration. Forces of the half model doubled."""
     from fem.die import Die, DieContact
     from meshes.blank import OUTER
     from meshes.tube import Centreline
 
     t0 = time.perf_counter()
     p, length = 1.0, 30.0
-    blank = Blank(D / 2, T, length, around=64, along=10 if fine else 4, half=True)
+    blank = Blank(D / 2, T, length, around=64, along=10 if fine else 4, half=half)
     ri, ro = blank.inner_radius, blank.outer_radius
     c = E / (1 - NU ** 2)
     free = p * ri ** 2 / (E * (ro ** 2 - ri ** 2)) * 2 * ro
     gap = 0.5 * free
     mesh, facets = build(blank)
     solid = Solid(mesh, facets, ELASTIC, "linear_elastic")
-    solid.fix(0, REAR)
-    solid.fix(2, SYMMETRY)
-    solid.fix(1, where=lambda x: np.isclose(x[1], 0.0) & np.isclose(x[0], 0.0))
+    _hold_open_tube(solid, half)
     solid.add_residual(p * ufl.dot(ufl.FacetNormal(mesh), solid.v) * solid.ds(INNER))
     contact = DieContact(solid, Die(Centreline(2 * length), ro + gap, friction=0.0), OUTER, round_radius=ro)
     report = solid.newton()
     # Lamé, u = A r + B/r: σr(ri) = −p and u(ro) = gap
     A, B = np.linalg.solve([[c * (1 + NU), -c * (1 - NU) / ri ** 2], [ro, 1 / ro]], [-p, gap])
     contact_pressure = -(c * (1 + NU) * A - c * (1 - NU) * B / ro ** 2)
-    expected = contact_pressure * math.pi * ro * length
+    expected = contact_pressure * 2 * math.pi * ro * length
     outer = fem.locate_dofs_topological(solid.V, 2, facets.find(OUTER))
     vertex = outer[np.isclose(np.hypot(*_dof_points(solid)[outer, 1:].T), ro)]
     penetration = contact.max_penetration(_dof_points(solid)[vertex] + _values(solid)[vertex])
-    return _record("die_contact", contact.normal_force() / expected - 1, 0.02, solid, t0,
+    force = contact.normal_force() * (2 if half else 1)
+    return _record("die_contact", force / expected - 1, 0.02, solid, t0, die_force_N=force, half_model=half,
                    newton_iterations=report.iterations, max_penetration_mm=penetration,
                    penetration_over_gap=penetration / gap, gap_mm=gap)
 

@@ -219,12 +219,15 @@ class Solid:
     # --- post-processing -----------------------------------------------------------------
 
     def virtual_work(self, w: fem.Function) -> float:
-        """∫ P : ∇w dX − f_point · w (N·mm per unit w): with w = e on a face's dofs and 0
-        elsewhere, the reaction force of that face along e."""
-        local = fem.assemble_scalar(fem.form(ufl.inner(self.stress, ufl.grad(w)) * self.dx))
-        n = self.V.dofmap.index_map.size_local * self.V.dofmap.index_map_bs
-        local -= float(np.dot(self.point_forces[:n], w.x.array[:n]))
-        return self.comm.allreduce(local, op=MPI.SUM)
+        """R(u; w) = ∫ P : ∇w dX + (extra terms) − f_point · w: with w = e on a face's
+        dofs and 0 elsewhere, the reaction force that face needs along e (N)."""
+        if self._forms is None:
+            self._compile()
+        b = fpetsc.assemble_vector(self._forms[0])
+        with b.localForm() as local:
+            local.array[:] -= self.point_forces
+        b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        return float(b.dot(w.vector))
 
     def equivalent_plastic_strain(self) -> np.ndarray:
         """ε̄p per quadrature point, shape (cells, nq)."""

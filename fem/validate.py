@@ -13,7 +13,7 @@ from fem import benchmarks
 from orchestrator.output import write_json
 
 BENCHMARKS = ["pressurised_cylinder", "cantilever_tube", "pinched_ring", "uniaxial_hardening", "plastic_moment",
-              "die_contact", "force_transfer"]
+              "die_contact", "force_transfer", "half_model"]
 
 
 def main(argv=None) -> int:

@@ -84,6 +84,10 @@ def prepare(n: int, out: Path, say, friction: float | None = None) -> dict:
     at, force = top, 0.0
     while force < PRE_FORCE:
         step = PRE_STEP if force > 0.05 * PRE_FORCE else 10 * PRE_STEP
+        if force == 0:
+            # Not touching yet (a tall column is still settling): on to its present top.
+            top = scene.dem.positions()[:, 0].max() + scene.case.particles.diameter / 2
+            step = max(step, at - top)
         scene.move_piston(step)
         at -= step
         state = scene.settle("prepare", min_time=scene.case.load.relax_time)

@@ -1,0 +1,174 @@
+"""The tube of push-bending: the blank in the rigid die, pushed by the punch, loaded by
+the particles from inside. The FEM half of the coupling.
+
+Units: mm, N, MPa. Lifecycle: ``Tube(setup)`` → per increment ``set_particle_forces``,
+``advance(stroke)`` (cutback inside), ``forming_force``/``die_reaction``,
+``write_inner_wall`` and ``write_fields``. The punch drives the rear end face along the
+entry axis (+x) by displacement control; its transverse motion is held.
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from dolfinx import fem, io
+
+from fem.die import Die, DieContact
+from fem.material import Steel
+from fem.solid import NewtonReport, Solid
+from fem.transfer import InnerWall, nodal_forces
+from meshes.blank import OUTER, REAR, SYMMETRY, Blank, build
+
+
+@dataclass(frozen=True)
+class TubeSetup:
+    blank: Blank
+    steel: Steel
+    model: str                       # see fem.material.MODELS
+    die: Die | None = None
+    max_cutbacks: int = 5
+    newton_rtol: float = 1e-8
+    newton_atol: float = 1e-8        # N: above the assembly's residual floor (~1e-8 N)
+
+
+@dataclass
+class Increment:
+    stroke: float                    # mm, punch position reached
+    converged: bool
+    cutbacks: int
+    substeps: int
+    newton_iterations: int
+    time_s: float
+    reports: list[NewtonReport] = field(default_factory=list)
+
+
+class Tube:
+    def __init__(self, setup: TubeSetup):
+        self.setup = setup
+        blank = setup.blank
+        self.mesh, self.facets = build(blank)
+        self.solid = Solid(self.mesh, self.facets, setup.steel, setup.model)
+        self.punch = self.solid.fix(0, REAR)
+        for c in (1, 2):
+            self.solid.fix(c, REAR)
+        if blank.half:
+            self.solid.fix(2, SYMMETRY)
+        self.contact = None if setup.die is None else \
+            DieContact(self.solid, setup.die, OUTER, round_radius=blank.outer_radius)
+        self.wall = InnerWall(self.solid.V, self.facets)
+        self.stroke = 0.0
+        x = self.solid.V.tabulate_dof_coordinates()
+        self._rear = fem.Function(self.solid.V)
+        self._rear.x.array.reshape(-1, 3)[np.isclose(x[:, 0], blank.start), 0] = 1.0
+        self._outer = fem.locate_dofs_topological(self.solid.V, 2, self.facets.find(OUTER))
+
+    @property
+    def modelled(self) -> dict:
+        """What this tube model includes, for the run's summary."""
+        s = self.setup
+        return {"fem": f"dolfinx, P2 on hex8 ({s.blank.around} around x {s.blank.through} through x "
+                       f"{s.blank.along} along), {'half model on the bend plane' if s.blank.half else 'full tube'}",
+                "material": s.model, "hardening": "none" if s.steel.yield_stress is None else
+                f"Swift, sigma0 {s.steel.yield_stress} MPa, K {s.steel.strength} MPa, n {s.steel.exponent}",
+                "die": "none" if s.die is None else
+                f"rigid analytic, penalty {s.die.penalty:g} N/mm3, friction {s.die.friction}"}
+
+    # --- loads ---------------------------------------------------------------------------
+
+    def set_particle_forces(self, points: np.ndarray, forces: np.ndarray):
+        """Particle contact forces (k, 3) N at reference points (k, 3) mm, held fixed over
+        the next increment."""
+        self.solid.point_forces = nodal_forces(self.solid.V, points, forces)
+
+    def advance(self, stroke: float) -> Increment:
+        """Push the punch to ``stroke`` (mm). A sub-step that fails is undone and halved,
+        up to max_cutbacks times in a row; after a success the step grows back (×1.5, up
+        to the whole remainder)."""
+        t0 = time.perf_counter()
+        s = self.setup
+        inc = Increment(self.stroke, False, 0, 0, 0, 0.0)
+        step, cuts = stroke - self.stroke, 0
+        while self.stroke < stroke - 1e-12 * max(1.0, abs(stroke)):
+            target = min(stroke, self.stroke + step)
+            self.solid.save()
+            if self.contact is not None:
+                self.contact.begin_increment()
+            self.punch.x.array[:] = target
+            report = self.solid.newton(rtol=s.newton_rtol, atol=s.newton_atol)
+            inc.reports.append(report)
+            inc.newton_iterations += report.iterations
+            if report.converged:
+                self.solid.commit()
+                self.stroke = target
+                inc.substeps += 1
+                step = min(1.5 * step, stroke - self.stroke) if self.stroke < stroke else step
+                cuts = 0
+                continue
+            self.solid.restore()
+            self.punch.x.array[:] = self.stroke
+            cuts += 1
+            inc.cutbacks += 1
+            if cuts > s.max_cutbacks:
+                break
+            step *= 0.5
+        inc.stroke, inc.converged = self.stroke, self.stroke >= stroke - 1e-12 * max(1.0, abs(stroke))
+        inc.time_s = time.perf_counter() - t0
+        return inc
+
+    # --- results -------------------------------------------------------------------------
+
+    def forming_force(self) -> float:
+        """Punch force along +x (N), by virtual work on the rear face's x dofs."""
+        return self.solid.virtual_work(self._rear)
+
+    def die_reaction(self) -> np.ndarray:
+        """Force of the die on the tube (N), (3,)."""
+        return np.zeros(3) if self.contact is None else self.contact.reaction()
+
+    def max_penetration(self) -> float:
+        """Largest die penetration (mm) of the outer wall's nodes."""
+        if self.contact is None:
+            return 0.0
+        x = self.solid.V.tabulate_dof_coordinates()[self._outer]
+        r = self.setup.blank.outer_radius
+        x[:, 1:] *= r / np.linalg.norm(x[:, 1:], axis=1, keepdims=True)
+        return self.contact.max_penetration(x + self.solid.u.x.array.reshape(-1, 3)[self._outer])
+
+    def write_inner_wall(self, path: Path):
+        """The deformed inner wall as STL, normals into the bore (for LIGGGHTS)."""
+        self.wall.write_stl(path, self.solid.u)
+
+    def wall_thickness(self) -> tuple[np.ndarray, np.ndarray]:
+        """Deformed wall thickness (mm) on the radial lines of the blank through its
+        vertex nodes: (dof pairs (k, 2) inner–outer, thickness (k,))."""
+        x = self.solid.V.tabulate_dof_coordinates()
+        u = self.solid.u.x.array.reshape(-1, 3)
+        b = self.setup.blank
+        r = np.hypot(x[:, 1], x[:, 2])
+        key = np.round(np.c_[x[:, 0], np.arctan2(x[:, 2], x[:, 1])] * 1e6).astype(np.int64)
+        inner = np.flatnonzero(np.isclose(r, b.inner_radius))
+        outer = np.flatnonzero(np.isclose(r, b.outer_radius))
+        lookup = {tuple(k): i for i, k in zip(outer, key[outer])}
+        pairs = np.array([(i, lookup[tuple(k)]) for i, k in zip(inner, key[inner]) if tuple(k) in lookup])
+        return pairs, np.linalg.norm((x + u)[pairs[:, 1]] - (x + u)[pairs[:, 0]], axis=1)
+
+    def write_fields(self, xdmf: io.XDMFFile, t: float):
+        """Displacement and wall thickness at the mesh's nodes, equivalent plastic strain
+        as cell means (XDMF needs the mesh's own degree)."""
+        if not hasattr(self, "_out"):
+            V1 = fem.VectorFunctionSpace(self.mesh, ("Lagrange", 1))
+            S1, S2 = (fem.FunctionSpace(self.mesh, ("Lagrange", k)) for k in (1, 2))
+            Q0 = fem.FunctionSpace(self.mesh, ("DG", 0))
+            self._out = (fem.Function(V1, name="displacement"), fem.Function(S1, name="wall_thickness"),
+                         fem.Function(S2), fem.Function(Q0, name="equivalent_plastic_strain"))
+        u1, t1, t2, ep = self._out
+        u1.interpolate(self.solid.u)
+        pairs, thickness = self.wall_thickness()
+        t2.x.array[pairs[:, 0]] = thickness
+        t2.x.array[pairs[:, 1]] = thickness
+        t1.interpolate(t2)
+        ep.x.array[:] = self.solid.equivalent_plastic_strain().mean(axis=1)[: len(ep.x.array)]
+        for f in (u1, t1, ep):
+            xdmf.write_function(f, t)

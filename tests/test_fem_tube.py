@@ -1,0 +1,89 @@
+"""The tube of push-bending in its die: punch, die reaction, friction, outputs.
+Units mm, N, MPa."""
+from __future__ import annotations
+
+import math
+
+import meshio
+import numpy as np
+import pytest
+import ufl
+from dolfinx import io
+
+from fem.benchmarks import ELASTIC, NU, E
+from fem.die import Die
+from fem.tube import Tube, TubeSetup
+from meshes.blank import INNER, Blank
+from meshes.tube import Centreline
+
+P = 1.0   # MPa, internal pressure
+
+
+@pytest.fixture(scope="module")
+def pushed(tmp_path_factory):
+    """A half tube pressed by internal pressure into a straight die (clearance half its
+    free expansion, μ = 0.05), then pushed 0.01 mm by the punch: the whole tube slides."""
+    blank = Blank(15.0, 0.3, 30.0, around=32, along=6, half=True)
+    ri, ro = blank.inner_radius, blank.outer_radius
+    gap = 0.5 * P * ri ** 2 / (E * (ro ** 2 - ri ** 2)) * 2 * ro
+    tube = Tube(TubeSetup(blank, ELASTIC, "linear_elastic", Die(Centreline(100.0), ro + gap, friction=0.05)))
+    tube.solid.add_residual(P * ufl.dot(ufl.FacetNormal(tube.mesh), tube.solid.v) * tube.solid.ds(INNER))
+    pressed = tube.advance(0.0)
+    report = tube.solid.newton()
+    tube.solid.commit()
+    assert report.converged and pressed.converged
+    inc = tube.advance(0.01)
+    return tube, inc, tmp_path_factory.mktemp("tube")
+
+
+def test_punch_force_balances_die_friction(pushed):
+    """Two routes to one force: the punch's (virtual work on its dofs) and the die's
+    (integral of contact tractions); fully sliding, it is μ times the normal force."""
+    tube, inc, _ = pushed
+    assert inc.converged and inc.cutbacks == 0
+    punch, die = tube.forming_force(), tube.die_reaction()
+    assert punch > 0
+    assert abs(punch + die[0]) < 1e-6 * punch
+    assert abs(-die[0] / (0.05 * tube.contact.normal_force()) - 1) < 0.01
+    assert 0 < tube.max_penetration() < 1e-3 * 0.3
+
+
+def test_outputs_inner_wall_and_fields(pushed):
+    tube, _, out = pushed
+    tube.write_inner_wall(out / "wall.stl")
+    stl = meshio.read(out / "wall.stl")
+    assert len(stl.cells_dict["triangle"]) == len(tube.wall.triangles)
+    pairs, thickness = tube.wall_thickness()
+    assert len(pairs) == 17 * 13          # radial lines: 17 around the half, 13 along (P2 mid-edges on x)
+    # elastic at 1 MPa: the wall keeps its thickness to 0.1 %
+    np.testing.assert_allclose(thickness, 0.3, rtol=1e-3)
+    with io.XDMFFile(tube.mesh.comm, out / "tube.xdmf", "w") as xdmf:
+        xdmf.write_mesh(tube.mesh)
+        tube.write_fields(xdmf, 0.0)
+    assert (out / "tube.h5").stat().st_size > 0
+    assert "material" in tube.modelled and math.isfinite(tube.forming_force())
+
+
+def test_die_distance_exact_on_entry_arc_and_exit_and_same_in_ufl():
+    """Points at known distances from the centreline (entry, torus arc, exit), and the
+    UFL distance the contact integrates equals the numpy one at quadrature points."""
+    from dolfinx import fem
+    from dolfinx.mesh import CellType, create_box
+    from mpi4py import MPI
+
+    L, R, a = 20.0, 45.0, math.pi / 2
+    die = Die(Centreline(L, R, a, 30.0), 15.1)
+    phi, off = 0.6, np.array([3.0, 2.0])          # angle on the arc; (in-plane, z) offset
+    centre = np.array([L, R, 0.0])
+    radial = np.array([math.sin(phi), -math.cos(phi), 0.0])
+    points = np.array([[5.0, 3.0, 4.0],                                          # entry: 5
+                       centre + (R + off[0]) * radial + [0.0, 0.0, off[1]],     # arc: |off|
+                       [L + R + 4.0, R + 10.0, 12.0]])                           # exit: hypot(4, 12)
+    np.testing.assert_allclose(die.distance_numpy(points), [5.0, np.hypot(*off), np.hypot(4.0, 12.0)], rtol=1e-12)
+    box = create_box(MPI.COMM_SELF, [[0.0, -20.0, -20.0], [110.0, 90.0, 20.0]], [6, 5, 2], CellType.hexahedron)
+    X = ufl.SpatialCoordinate(box)
+    q = np.array([[0.2, 0.3, 0.7], [0.9, 0.1, 0.4]])
+    cells = np.arange(box.topology.index_map(3).size_local, dtype=np.int32)
+    d = fem.Expression(die.distance(X), q).eval(cells).ravel()
+    x = fem.Expression(X, q).eval(cells).reshape(-1, 3)
+    np.testing.assert_allclose(d, die.distance_numpy(x), rtol=1e-12)
