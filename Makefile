@@ -13,7 +13,7 @@ DEBIAN_PACKAGES = liggghts libliggghts-dev liggghts-doc python3-dolfinx python3-
 	python3-pytest python3-tqdm python3-pint python3-pydantic openmpi-bin libopenblas0-pthread
 STAMP = .cache/setup.stamp
 
-.PHONY: setup run test settle compress settle-mpi bench-accel validate-fem perf-fem clean
+.PHONY: setup run test settle compress bulge settle-mpi bench-accel validate-fem perf-fem clean
 setup: $(STAMP)
 $(STAMP): Makefile
 	@missing=$$(for p in $(DEBIAN_PACKAGES); do dpkg-query -W -f='$${Status}\n' $$p 2>/dev/null \
@@ -34,6 +34,9 @@ settle: setup
 
 compress: setup
 	$(PYTHON) -m orchestrator run cases/compress.toml --out runs/compress
+
+bulge: setup
+	$(PYTHON) -m orchestrator run cases/bulge.toml --out runs/bulge
 
 settle-mpi: setup
 	mpirun -np $(NP) $(PYTHON) -m orchestrator run cases/settle.toml --out runs/settle-mpi

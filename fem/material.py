@@ -79,7 +79,7 @@ def choose_model(steel: Steel, large_rotations: bool) -> str:
     """Only what the scene needs: no plasticity without a yield stress; finite strain
     where rotations are large (push-bending), small strain otherwise."""
     if steel.yield_stress is None:
-        return "elastic"
+        return "elastic" if large_rotations else "linear_elastic"
     return "finite_strain_j2" if large_rotations else "small_strain_j2"
 
 

@@ -82,6 +82,11 @@ class Tube:
         the next increment."""
         self.solid.point_forces = nodal_forces(self.solid.V, points, forces)
 
+    def set_wall_forces(self, triangle: np.ndarray, barycentric: np.ndarray, forces: np.ndarray):
+        """Forces (k, 3) N on inner-wall triangles at barycentric points, held fixed over
+        the next increment."""
+        self.solid.point_forces = self.wall.to_nodes(triangle, barycentric, forces)
+
     def advance(self, stroke: float) -> Increment:
         """Push the punch to ``stroke`` (mm). A sub-step that fails is undone and halved,
         up to max_cutbacks times in a row; after a success the step grows back (×1.5, up

@@ -180,17 +180,37 @@ class Output(Section):
     profile_bins: int = Field(20, ge=1, le=10000)
 
 
+class Fem(Section):
+    """The tube in dolfinx (coupled scenes): mesh and stainless steel. The material
+    defaults are assumed (the paper gives none): typical of 1Cr18Ni9Ti, a 321-type
+    austenitic stainless, E 190–206 GPa, ν 0.3, σ0.2 200–260 MPa. No yield_stress: elastic."""
+    around: int = Field(64, ge=8, le=1024)
+    along: Optional[int] = Field(None, ge=1, le=100000)    # default: elements about as long as wide
+    young_modulus: float = Q("Pa", 200e9, gt=0, le=1e12)
+    poisson_ratio: float = Field(0.3, gt=-1.0, lt=0.5)
+    yield_stress: Optional[float] = Q("Pa", None, gt=0)
+    swift_strength: float = Q("Pa", 0.0, ge=0)
+    swift_exponent: float = Field(0.0, ge=0, lt=1)
+
+    @validator("around")
+    def _quarters(cls, v):
+        if v % 4:
+            raise ValueError(f"around = {v}: must be a multiple of 4 (the blank is built in quarters)")
+        return v
+
+
 class Case(BaseModel):
     class Config:
         extra = "forbid"
 
-    scene: Literal["settle", "compress"]
+    scene: Literal["settle", "compress", "bulge"]
     tube: Tube
     particles: Particles
     dem: Dem = Dem()
     load: Load = Load()
     accelerator: Accelerator = Accelerator()
     output: Output = Output()
+    fem: Fem = Fem()
 
     @root_validator(skip_on_failure=True)
     def _consistency(cls, v):
@@ -203,8 +223,8 @@ class Case(BaseModel):
         if dem.timestep is not None and dem.timestep > dt_c:
             raise ValueError(f"dem.timestep = {dem.timestep:g} s: above the critical step "
                              f"{dt_c:.3g} s = sqrt(m / max(kn, 2.5 kt)); allowed 0 < timestep <= {dt_c:.3g} s")
-        if v["scene"] == "compress" and load.stroke <= 0:
-            raise ValueError("load.stroke = 0: the compress scene needs a stroke > 0")
+        if v["scene"] in ("compress", "bulge") and load.stroke <= 0:
+            raise ValueError(f"load.stroke = 0: the {v['scene']} scene needs a stroke > 0")
         if load.stroke >= 0.5 * tube.straight_length:
             raise ValueError(f"load.stroke = {load.stroke * 1e3:g} mm: must be less than half the "
                              f"straight_length ({tube.straight_length * 500:g} mm)")

@@ -16,7 +16,7 @@ from mpi4py import MPI
 
 from adapters.dem import Dem, WallContacts, unbalanced_ratio
 from adapters.liggghts import Liggghts
-from meshes.tube import Centreline, disc, tube_wall
+from meshes.tube import Centreline, TriMesh, disc, tube_wall
 from orchestrator.accelerator import Accelerator, AcceleratorSettings, Material
 from orchestrator.case import Case
 from orchestrator.output import History, write_json
@@ -141,8 +141,8 @@ class DemScene:
         """Tube bore, bottom cap and piston (its face at x = ``piston_at``) as STL files."""
         tube = self.case.tube
         n = tube.wall_segments
-        ri, length = tube.bore_radius, tube.straight_length
-        meshes = {"tube": tube_wall(ri, Centreline(length), n),
+        ri = tube.bore_radius
+        meshes = {"tube": self.bore_mesh(),
                   "bottom": disc(ri, [0, 0, 0], [1, 0, 0], n),
                   "piston": disc(ri, [piston_at, 0, 0], [-1, 0, 0], n)}
         paths = {k: self.out / f"wall_{k}.stl" for k in meshes}
@@ -151,6 +151,11 @@ class DemScene:
                 m.write_stl(paths[k])
         self.comm.Barrier()
         return paths
+
+    def bore_mesh(self) -> TriMesh:
+        """The rigid tube bore (m)."""
+        tube = self.case.tube
+        return tube_wall(tube.bore_radius, Centreline(tube.straight_length), tube.wall_segments)
 
     def fill(self):
         """Place the balls shrunk to a loose packing, then grow them to full size in LIGGGHTS."""
@@ -231,17 +236,21 @@ class DemScene:
     # --- increments --------------------------------------------------------------
 
     def solve_increments(self):
-        case = self.case
-        if case.scene != "compress":
+        if self.case.scene == "settle":
             return
-        load = case.load
-        step = load.stroke / load.increments
+        load = self.case.load
         for k in range(1, load.increments + 1):
-            self.move_piston(step)
-            state = self.settle(f"increment {k}/{load.increments}", min_time=load.relax_time,
-                                max_time=max(load.relax_time, case.dem.max_settle_time))
-            self.record(k * step, state)
+            self.solve_increment(k, load.stroke / load.increments)
             self.increments_done = k
+
+    def solve_increment(self, k: int, step: float) -> dict:
+        """The piston advances by ``step`` (m), the filler relaxes, the state is recorded."""
+        case, load = self.case, self.case.load
+        self.move_piston(step)
+        state = self.settle(f"increment {k}/{load.increments}", min_time=load.relax_time,
+                            max_time=max(load.relax_time, case.dem.max_settle_time))
+        self.record(k * step, state)
+        return state
 
     def move_piston(self, distance: float):
         """Move the piston ``distance`` (m) down the tube at load.piston_speed."""

@@ -15,7 +15,11 @@ def run_case(case_path: Path, out: Path) -> int:
     from orchestrator.scenes import DemScene, SceneError
 
     case = load_case(case_path)
-    scene = DemScene(case, case_path, out)
+    if case.scene == "bulge":
+        from orchestrator.coupling import BulgeScene as Scene
+    else:
+        Scene = DemScene
+    scene = Scene(case, case_path, out)
     try:
         scene.initialise()
         scene.solve_increments()
