@@ -29,6 +29,7 @@ from petsc4py import PETSc
 from fem.material import State, Steel, tangent, update
 
 QUADRATURE_DEGREE = 4       # 3 × 3 × 3 Gauss points per hex: full integration of Q2
+OVERSHOOT = 1e4             # a full Newton step may raise ‖R‖ up to this × the first residual, once in a row
 
 
 @dataclass
@@ -157,7 +158,8 @@ class Solid:
         """Solve R(u) = 0 from the present u. Converged when ‖R‖ ≤ max(atol, rtol·ref),
         ref = max(‖R‖ at the first iteration, ``scale``); atol stays above the residual
         floor of the assembly (~1e-8 N, see the facts note). Backtracking halves the
-        step while ‖R‖ does not decrease."""
+        step while ‖R‖ does not decrease; a full step may raise it once in a row (below
+        OVERSHOOT × the first residual)."""
         t0 = time.perf_counter()
         if self._forms is None:
             self._compile()
@@ -168,6 +170,7 @@ class Solid:
         report = NewtonReport(False, 0, norm, max(norm, scale), history=[norm])
         tol = max(atol, rtol * report.reference)
         dx = self.u.vector.duplicate()
+        overshot = False
         while norm > tol and report.iterations < max_iterations:
             A = fpetsc.assemble_matrix(jacobian, self.bcs)
             A.assemble()
@@ -184,7 +187,11 @@ class Solid:
                 self.update_stress(with_tangent=False)
                 b_new = self._residual()
                 new = self._free_norm(b_new)
-                if np.isfinite(new) and (new < norm or step < 0.5 ** halvings):
+                # A full step may raise ‖R‖ once in a row (a contact overshot by the step
+                # that closes it is set right by the next, where halving would crawl).
+                overshoot = step == 1.0 and not overshot and new < OVERSHOOT * report.reference
+                if np.isfinite(new) and (new < norm or overshoot or step < 0.5 ** halvings):
+                    overshot = overshoot and not new < norm
                     break
                 step *= 0.5
                 report.halvings += 1

@@ -87,3 +87,32 @@ def test_die_distance_exact_on_entry_arc_and_exit_and_same_in_ufl():
     d = fem.Expression(die.distance(X), q).eval(cells).ravel()
     x = fem.Expression(X, q).eval(cells).reshape(-1, 3)
     np.testing.assert_allclose(d, die.distance_numpy(x), rtol=1e-12)
+
+
+def test_failed_substep_is_undone_halved_and_completed(monkeypatch):
+    """Fault injection: the first Newton solve of an increment fails. The sub-step is
+    undone, halved and the stroke completed; a linear tube ends where one step puts it."""
+    from fem.solid import Solid
+
+    def tube():
+        t = Tube(TubeSetup(Blank(15.0, 0.3, 10.0, around=16, along=2), ELASTIC, "linear_elastic"))
+        t.solid.fix(0, where=lambda x: np.isclose(x[0], 10.0))
+        return t
+    direct = tube()
+    assert direct.advance(0.002).cutbacks == 0
+    failing = tube()
+    calls = {"n": 0}
+    real = Solid.newton
+
+    def flaky(self, **kw):
+        calls["n"] += 1
+        report = real(self, **kw)
+        if calls["n"] == 1:
+            self.u.x.array[:] = np.nan        # what a diverged solve leaves behind
+            report.converged = False
+        return report
+    monkeypatch.setattr(Solid, "newton", flaky)
+    inc = failing.advance(0.002)
+    assert inc.converged and inc.cutbacks == 1 and inc.substeps == 2
+    np.testing.assert_allclose(failing.solid.u.x.array, direct.solid.u.x.array, atol=1e-12)
+    assert abs(failing.forming_force() / direct.forming_force() - 1) < 1e-9
