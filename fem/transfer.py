@@ -125,6 +125,13 @@ class InnerWall:
             return self._X.copy()
         return self._X + u.x.array.reshape(-1, 3)[self.nodes]
 
+    def node_areas(self) -> np.ndarray:
+        """Each node's share of the reference wall area (mm²): a third of each of its
+        triangles."""
+        p = self._X[self.triangles]
+        area = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
+        return np.bincount(self.triangles.ravel(), weights=np.repeat(area / 3, 3), minlength=len(self.nodes))
+
     def mesh(self, u=None) -> TriMesh:
         """The wall in the configuration u (mm), normals into the bore."""
         return TriMesh(self.points(u), self.triangles)

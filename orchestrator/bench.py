@@ -203,6 +203,8 @@ def main(argv=None) -> int:
     ap.add_argument("--sizes", type=int, nargs="+", default=[2000, 10000, 40000])
     ap.add_argument("--budget", type=float, default=120.0, help="wall-time limit per method and size (s)")
     ap.add_argument("--sweep-budget", type=float, default=60.0, help="limit per sweep setting (s)")
+    ap.add_argument("--frictional-sizes", type=int, nargs="*", default=None,
+                    help="sizes with a frictional packing too (default: the two smallest of --sizes)")
     ap.add_argument("--out", type=Path, default=OUT)
     a = ap.parse_args(argv)
     out = a.out
@@ -226,7 +228,7 @@ def main(argv=None) -> int:
         results["baseline"][str(n)] = {"damping": zeta, "viscous_damping": c}
         say(f"baseline N={n}: damping {zeta}, viscous {c:g}/s")
     middle = sorted(a.sizes)[len(a.sizes) // 2]
-    for family, friction, sizes in families(a.sizes):
+    for family, friction, sizes in families(a.sizes, a.frictional_sizes):
         for n in sizes:
             state = prepare(n, out, say, friction)
             methods = [("liggghts", "off", "direct", False), ("eq3.2", "eq3.2", "direct", False),
@@ -256,11 +258,11 @@ def main(argv=None) -> int:
     return 0
 
 
-def families(sizes: list[int]) -> list[tuple[str, float | None, list[int]]]:
+def families(sizes: list[int], frictional: list[int] | None = None) -> list[tuple[str, float | None, list[int]]]:
     """Frictionless packings at every size (the centres are the whole state); the shipped
-    friction (0.05) at the two smallest sizes (the contact history is not carried over:
-    every method starts without it)."""
-    return [("frictionless", 0.0, sizes), ("frictional", None, sorted(sizes)[:2])]
+    friction (0.05) at the two smallest sizes, or at ``frictional`` (the contact history
+    is not carried over: every method starts without it)."""
+    return [("frictionless", 0.0, sizes), ("frictional", None, sorted(sizes)[:2] if frictional is None else frictional)]
 
 
 def record(results: dict, family: str, n: int, runs: list[Run], budget: float):

@@ -22,6 +22,7 @@ import math
 import time
 
 import numpy as np
+from dolfinx import io
 
 from adapters.transfer import MM, wall_loads, wall_mesh
 from fem.material import Steel, choose_model
@@ -48,6 +49,9 @@ class BulgeScene(DemScene):
                       yield_stress=None if f.yield_stress is None else f.yield_stress / PA_PER_MPA,
                       strength=f.swift_strength / PA_PER_MPA, exponent=f.swift_exponent)
         self.tube = Tube(TubeSetup(blank, steel, choose_model(steel, large_rotations=False)))
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.xdmf = io.XDMFFile(self.comm, self.out / "tube.xdmf", "w")
+        self.xdmf.write_mesh(self.tube.mesh)
         self.fem_time = 0.0
         self.fem_iterations = 0
         super().open(piston_at)
@@ -117,6 +121,7 @@ class BulgeScene(DemScene):
                 "hoop_relation_m": expected, "relative_error": ur / expected - 1}
 
     def record_tube(self, k: int, fem: dict):
+        self.tube.write_fields(self.xdmf, float(k))
         self.say(f"  FEM: {fem['newton_iterations']} Newton iterations, {fem['time_s']:.2f} s, "
                  f"wall force {np.linalg.norm(fem['forces'].sum(axis=0)):.4g} N resultant")
         if self.root:
@@ -124,6 +129,22 @@ class BulgeScene(DemScene):
                                  "fem_time_s": fem["time_s"]}, group="fem")
 
     # --- finalise --------------------------------------------------------------------
+
+    def finalise(self):
+        """Plots under plots/ (forces and wall pressure profile, the mapped nodal wall
+        pressure), the tube's XDMF closed, then the DEM scene's summary."""
+        from orchestrator.plots import plot_compress, plot_wall_pressure
+
+        self.xdmf.close()
+        plots = self.out / "plots"
+        if self.root:
+            plots.mkdir(exist_ok=True)
+            plot_compress(self.out / "history.h5", plots / "forces.png")
+            wall = self.tube.wall
+            f = self.tube.solid.point_forces.reshape(-1, 3)[wall.nodes]
+            plot_wall_pressure(wall.points() * MM, f, wall.node_areas() * MM ** 2, plots / "wall_pressure.png",
+                               "Wall pressure on the FEM nodes, last increment (no smoothing)")
+        return super().finalise()
 
     def summary(self, status: str = "ok", reason: str | None = None) -> dict:
         out = super().summary(status, reason)

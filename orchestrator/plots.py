@@ -4,6 +4,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import matplotlib
+import numpy as np
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
@@ -72,4 +73,19 @@ def plot_bench(results: dict, out: Path):
         ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(out / "scaling.png", dpi=110)
+    plt.close(fig)
+
+
+def plot_wall_pressure(x: np.ndarray, force: np.ndarray, area: np.ndarray, png: Path, title: str):
+    """The DEM wall forces as the FEM received them: radial nodal force over each inner-wall
+    node's share of the wall area (Pa), on the unrolled wall (axial position vs angle)."""
+    radial = x[:, 1:] / np.linalg.norm(x[:, 1:], axis=1, keepdims=True)
+    pressure = np.einsum("ij,ij->i", force[:, 1:], radial) / area
+    angle = np.degrees(np.arctan2(x[:, 2], x[:, 1]))
+    fig, ax = plt.subplots(figsize=(9, 4.2))
+    sc = ax.scatter(x[:, 0] * 1e3, angle, c=pressure * 1e-3, s=6, cmap="viridis")
+    fig.colorbar(sc, ax=ax, label="nodal wall pressure (kPa)")
+    ax.set(xlabel="position along the tube (mm)", ylabel="angle around the tube (deg)", title=title)
+    fig.tight_layout()
+    fig.savefig(png, dpi=110)
     plt.close(fig)
