@@ -1,4 +1,4 @@
-"""Command line: ``python3 -m orchestrator {validate,run,dem-script} ...``.
+"""Command line: ``python3 -m orchestrator {validate,run,compare,dem-script} ...``.
 
 Exit codes: 0 ok, 1 runtime failure, 2 bad input.
 """
@@ -26,6 +26,12 @@ def _parser() -> argparse.ArgumentParser:
                                    "and the LIGGGHTS log into the output folder.")
     r.add_argument("case", type=Path, help="case file (TOML)")
     r.add_argument("--out", type=Path, default=None, help="output folder (default runs/<case name>)")
+    c = sub.add_parser("compare", help="plot runs of one case side by side",
+                       description="Plot finished runs of one case side by side: force against stroke, "
+                                   "wall time per increment and cumulative, unbalanced ratio; writes the PNG "
+                                   "and a JSON table beside it.")
+    c.add_argument("runs", type=Path, nargs="+", help="run folders (with summary.json and history.h5)")
+    c.add_argument("--out", type=Path, default=Path("runs/compare.png"), help="PNG file (default runs/compare.png)")
     d = sub.add_parser("dem-script", help="run a plain LIGGGHTS input deck through the binding",
                        description="Run an ordinary LIGGGHTS input file in-process through libliggghts, "
                                    "with the same screen and log output as the liggghts binary.")
@@ -98,6 +104,18 @@ def main(argv=None) -> int:
             return EXIT_BAD_INPUT
         return _supervise(["run", str(a.case), "--out", str(out)],
                           [out / "liggghts.screen", out / "liggghts.log"], out)
+    if a.cmd == "compare":
+        from orchestrator.compare import CompareError, compare
+        try:
+            rows = compare(a.runs, a.out)
+        except CompareError as e:
+            _report(f"compare: {e}")
+            return EXIT_BAD_INPUT
+        for r in rows:
+            print(f"{r['run']}: accelerator {r['accelerator']}, {r['wall_time_s']:.1f} s, final piston force "
+                  f"{r['final_piston_force_N']:.4g} N ({100 * r['force_difference_vs_first']:+.2f} % vs the first)")
+        print(f"wrote {a.out} and {a.out.with_suffix('.json')}")
+        return EXIT_OK
     if not a.deck.is_file():
         _report(f"{a.deck}: no such LIGGGHTS input file")
         return EXIT_BAD_INPUT

@@ -89,3 +89,29 @@ def plot_wall_pressure(x: np.ndarray, force: np.ndarray, area: np.ndarray, png: 
     fig.tight_layout()
     fig.savefig(png, dpi=110)
     plt.close(fig)
+
+
+def plot_compare(runs: list[dict], png: Path):
+    """Runs of one case side by side (see orchestrator.compare)."""
+    from orchestrator.compare import increment_times
+
+    fig, ((a, b), (c, d)) = plt.subplots(2, 2, figsize=(11, 8))
+    width = 0.8 / len(runs)
+    for k, r in enumerate(runs):
+        h = r["history"]
+        stroke = h["stroke"] * 1e3
+        a.plot(stroke, h["piston_force"], "o-", label=r["label"])
+        steps = np.arange(1, len(stroke) + 1)
+        b.bar(steps + (k - (len(runs) - 1) / 2) * width, increment_times(h), width, label=r["label"])
+        c.plot(steps, h["elapsed_s"], "o-", label=r["label"])
+        d.semilogy(steps, h["unbalanced_ratio"], "o-", label=r["label"])
+    a.set(xlabel="stroke (mm)", ylabel="piston force (N)", title="Forming force")
+    b.set(xlabel="increment", ylabel="wall time (s)", title="Wall time per increment")
+    c.set(xlabel="increment", ylabel="wall time (s)", title="Cumulative wall time")
+    d.set(xlabel="increment", ylabel="unbalanced ratio", title="Unbalanced ratio at the end of each increment")
+    for ax in (a, b, c, d):
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(png, dpi=110)
+    plt.close(fig)

@@ -283,7 +283,8 @@ class DemScene:
         row = {"stroke": stroke, "piston_force": piston[0], "bottom_force": -bottom[0],
                "wall_axial_force": force_on_wall[:, 0].sum(), "unbalanced_ratio": state["ratio"],
                "pair_contacts": len(state["pairs"]), "wall_contacts": len(walls),
-               "wall_pressure": pressure, "converged": state["converged"]}
+               "wall_pressure": pressure, "converged": state["converged"],
+               "elapsed_s": time.perf_counter() - self.t0, "dem_time_s": self.dem.run_time}
         self.say(f"  stroke {stroke * 1e3:.4f} mm: piston force {piston[0]:.4g} N, "
                  f"bottom force {-bottom[0]:.4g} N, wall mean pressure {pressure.mean():.4g} Pa")
         if self.root:

@@ -73,21 +73,48 @@ def test_mpi_two_ranks_matches_serial(serial_settle, tmp_path):
     assert abs(total_p - total_s) <= 0.03 * total_s
 
 
-def test_accelerated_compress_run_writes_its_stages(tmp_path):
-    """The accelerator through the command line: summary names it, history.h5 has its stages."""
-    from orchestrator.output import read_history
-
+@pytest.fixture(scope="module")
+def compress_runs(tmp_path_factory):
+    """One small compress case run twice: accelerator off and eq. 3.2."""
+    d = tmp_path_factory.mktemp("compress")
     data = copy.deepcopy(SMALL_CASE)
     data["scene"] = "compress"
     data["load"] = {"stroke": "0.1 mm", "increments": 1, "piston_speed": "0.1 m/s", "relax_time": "0.5 ms"}
-    data["accelerator"] = {"mode": "eq3.2", "tolerance": 1e-3, "window": 40}
-    case = write_case(tmp_path / "acc.toml", data)
-    r = cli("run", case, "--out", tmp_path / "out")
-    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
-    s = json.loads((tmp_path / "out" / "summary.json").read_text())
+    outs = {}
+    for mode in ("off", "eq3.2"):
+        data["accelerator"] = {"mode": mode, "tolerance": 1e-3, "window": 40}
+        case = write_case(d / "compress.toml", data)
+        outs[mode] = d / mode
+        r = cli("run", case, "--out", outs[mode])
+        assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    return outs
+
+
+def test_accelerated_compress_run_writes_its_stages(compress_runs):
+    """The accelerator through the command line: summary names it, history.h5 has its stages."""
+    from orchestrator.output import read_history
+
+    out = compress_runs["eq3.2"]
+    s = json.loads((out / "summary.json").read_text())
     assert s["model"]["accelerator"].startswith("eq. 3.2")
     assert s["accelerator_stages"]["total"] > 0
-    stages = read_history(tmp_path / "out" / "history.h5", "accelerator")
+    stages = read_history(out / "history.h5", "accelerator")
     assert {"ratio_before", "ratio_after", "newton_iterations", "solve_time_s", "active_set_changes",
             "kind"} <= set(stages)
     assert len(stages["kind"]) == s["accelerator_stages"]["total"]
+
+
+def test_compare_plots_the_runs_side_by_side(compress_runs, tmp_path):
+    from orchestrator.output import read_history
+
+    png = tmp_path / "cmp.png"
+    r = cli("compare", compress_runs["off"], compress_runs["eq3.2"], "--out", png)
+    assert r.returncode == 0, r.stderr
+    rows = json.loads(png.with_suffix(".json").read_text())["runs"]
+    assert [row["accelerator"] for row in rows] == ["off", "eq3.2"]
+    for row, mode in zip(rows, ("off", "eq3.2")):
+        h = read_history(compress_runs[mode] / "history.h5")
+        assert row["final_piston_force_N"] == h["piston_force"][-1] and row["wall_time_s"] == h["elapsed_s"][-1]
+    assert png.stat().st_size > 10000
+    bad = cli("compare", compress_runs["off"], tmp_path)
+    assert bad.returncode == 2 and "not a finished run folder" in bad.stderr

@@ -1,0 +1,60 @@
+"""``python3 -m orchestrator compare DIR_A DIR_B ...``: runs of one case side by side
+(e.g. accelerator off, eq. 3.2, eq. 3.1): force against stroke, wall time per increment
+and cumulative, unbalanced ratio per increment. Writes the PNG and, beside it, a JSON
+table (per run: accelerator mode, wall time, final piston force and its difference from
+the first run). Units: SI in the files, mm and N on the plots.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from orchestrator.output import read_history, write_json
+
+
+class CompareError(ValueError):
+    """A run folder that cannot be compared, with the reason."""
+
+
+def load_run(folder: Path) -> dict:
+    """A run's summary and increment history."""
+    summary, history = folder / "summary.json", folder / "history.h5"
+    for f in (summary, history):
+        if not f.is_file():
+            raise CompareError(f"{folder}: no {f.name} (not a finished run folder)")
+    s = json.loads(summary.read_text())
+    h = read_history(history)
+    if "stroke" not in h or "elapsed_s" not in h:
+        raise CompareError(f"{folder}: its history has no increments with strokes and times to compare")
+    return {"folder": str(folder), "label": f"{folder.name} ({s.get('accelerator', '?')})", "summary": s,
+            "history": h}
+
+
+def table(runs: list[dict]) -> list[dict]:
+    first = runs[0]["history"]["piston_force"][-1]
+    return [{"run": r["folder"], "accelerator": r["summary"].get("accelerator"),
+             "case": r["summary"].get("case"), "wall_time_s": float(r["history"]["elapsed_s"][-1]),
+             "final_piston_force_N": float(r["history"]["piston_force"][-1]),
+             "force_difference_vs_first": float(r["history"]["piston_force"][-1] / first - 1),
+             "increments": int(len(r["history"]["stroke"]))} for r in runs]
+
+
+def compare(folders: list[Path], png: Path) -> list[dict]:
+    from orchestrator.plots import plot_compare
+
+    runs = [load_run(f) for f in folders]
+    cases = {r["summary"].get("case") for r in runs}
+    if len(cases) > 1:
+        raise CompareError(f"the runs are of different cases: {', '.join(sorted(map(str, cases)))}")
+    rows = table(runs)
+    png.parent.mkdir(parents=True, exist_ok=True)
+    plot_compare(runs, png)
+    write_json(png.with_suffix(".json"), {"runs": rows})
+    return rows
+
+
+def increment_times(history: dict) -> np.ndarray:
+    """Wall time of each increment (s): differences of the cumulative times."""
+    return np.diff(np.concatenate([[0.0], history["elapsed_s"]]))
