@@ -13,7 +13,7 @@ DEBIAN_PACKAGES = liggghts libliggghts-dev liggghts-doc python3-dolfinx python3-
 	python3-pytest python3-tqdm python3-pint python3-pydantic openmpi-bin libopenblas0-pthread
 STAMP = .cache/setup.stamp
 
-.PHONY: setup run test settle compress bulge settle-mpi bench-accel validate-fem perf-fem clean
+.PHONY: setup run test settle compress bulge compare-bulge settle-mpi bench-accel validate-fem perf-fem clean
 setup: $(STAMP)
 $(STAMP): Makefile
 	@missing=$$(for p in $(DEBIAN_PACKAGES); do dpkg-query -W -f='$${Status}\n' $$p 2>/dev/null \
@@ -37,6 +37,16 @@ compress: setup
 
 bulge: setup
 	$(PYTHON) -m orchestrator run cases/bulge.toml --out runs/bulge
+
+# bulge with the accelerator off, eq. 3.2 and eq. 3.1, side by side (case variants in runs/compare-bulge/).
+COMPARE_MODES = off eq3.2 eq3.1
+compare-bulge: setup
+	mkdir -p runs/compare-bulge
+	for m in $(COMPARE_MODES); do \
+	  sed 's/^\[output\]/[accelerator]\nmode = "'$$m'"\n\n[output]/' cases/bulge.toml > runs/compare-bulge/bulge-$$m.toml && \
+	  $(PYTHON) -m orchestrator run runs/compare-bulge/bulge-$$m.toml --out runs/compare-bulge/$$m || exit 1; \
+	done
+	$(PYTHON) -m orchestrator compare $(addprefix runs/compare-bulge/,$(COMPARE_MODES)) --out runs/compare-bulge/compare.png
 
 settle-mpi: setup
 	mpirun -np $(NP) $(PYTHON) -m orchestrator run cases/settle.toml --out runs/settle-mpi

@@ -1,5 +1,5 @@
-"""``python3 -m orchestrator compare DIR_A DIR_B ...``: runs of one case side by side
-(e.g. accelerator off, eq. 3.2, eq. 3.1): force against stroke, wall time per increment
+"""``python3 -m orchestrator compare DIR_A DIR_B ...``: runs of one scene side by side
+(e.g. one case with the accelerator off, eq. 3.2, eq. 3.1): force against stroke, wall time per increment
 and cumulative, unbalanced ratio per increment. Writes the PNG and, beside it, a JSON
 table (per run: accelerator mode, wall time, final piston force and its difference from
 the first run). Units: SI in the files, mm and N on the plots.
@@ -45,9 +45,9 @@ def compare(folders: list[Path], png: Path) -> list[dict]:
     from orchestrator.plots import plot_compare
 
     runs = [load_run(f) for f in folders]
-    cases = {r["summary"].get("case") for r in runs}
-    if len(cases) > 1:
-        raise CompareError(f"the runs are of different cases: {', '.join(sorted(map(str, cases)))}")
+    scenes = {r["summary"].get("scene") for r in runs}
+    if len(scenes) > 1:
+        raise CompareError(f"the runs are of different scenes: {', '.join(sorted(map(str, scenes)))}")
     rows = table(runs)
     png.parent.mkdir(parents=True, exist_ok=True)
     plot_compare(runs, png)
