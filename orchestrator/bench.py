@@ -1,8 +1,9 @@
 """``make bench-accel``: the equilibrium accelerator against tuned pure-LIGGGHTS relaxation.
 
 For each size N a ``compress`` packing (cases/compress.toml, tube lengthened to hold N
-balls) is prepared once by LIGGGHTS alone: fill, settle, the piston pushed on in steps
-(10 PRE_STEP, then PRE_STEP) until it carries PRE_FORCE, then relaxed to PRE_RATIO. Its centres are cached in runs/bench-accel/state-N.npz. Every method then
+balls) is prepared once by LIGGGHTS alone: fill, settle, the piston pushed on (by
+COMPACT_STEP until it touches, then half the way to PRE_FORCE on the measured column
+stiffness, PRE_STEP … 20 PRE_STEP) until it carries PRE_FORCE, then relaxed to PRE_RATIO. Its centres are cached in runs/bench-accel/state-N.npz. Every method then
 starts from them in a fresh LIGGGHTS: same centres, at rest, no contact history, the
 piston pushed further in by INCREMENT × the mean pair overlap. All methods of one N run
 one after the other in this process (the machine is shared: compare within a run).
@@ -39,6 +40,7 @@ BASE_CASE = ROOT / "cases" / "compress.toml"
 OUT = ROOT / "runs" / "bench-accel"
 PRE_FORCE = 200.0         # N, piston force of the prepared state
 PRE_STEP = 0.05e-3        # m, piston steps while preparing
+COMPACT_STEP = 2e-3       # m, piston steps while it touches no ball yet
 PRE_RATIO, PRE_TIME = 1e-6, 600.0   # the prepared state's ratio at rest, and the time allowed for it (s)
 INCREMENT = 0.5           # piston increment, fraction of the mean pair overlap
 TOLERANCES = (1e-2, 1e-3, 1e-4)
@@ -81,17 +83,25 @@ def prepare(n: int, out: Path, say, friction: float | None = None) -> dict:
     top = scene.dem.positions()[:, 0].max() + scene.case.particles.diameter / 2
     at = scene.case.tube.straight_length
     scene.move_piston(at - top)
-    at, force = top, 0.0
+    at, force, stiffness = top, 0.0, None
     while force < PRE_FORCE:
-        step = PRE_STEP if force > 0.05 * PRE_FORCE else 10 * PRE_STEP
-        if force == 0:
-            # Not touching yet (a tall column is still settling): on to its present top.
-            top = scene.dem.positions()[:, 0].max() + scene.case.particles.diameter / 2
-            step = max(step, at - top)
+        touching = force > 1e-6 * PRE_FORCE
+        if not touching:
+            # Not touching yet: a tall column is still compacting under gravity, which
+            # settling would wait out; the piston compacts it from the top instead.
+            step = COMPACT_STEP
+        elif stiffness is None or stiffness <= 0:
+            step = PRE_STEP
+        else:
+            # Half the way to PRE_FORCE on the column's measured stiffness (a long column
+            # is soft: fixed steps would take a hundred settles).
+            step = min(max(0.5 * (PRE_FORCE - force) / stiffness, PRE_STEP), 20 * PRE_STEP)
+        before = force
         scene.move_piston(step)
         at -= step
-        state = scene.settle("prepare", min_time=scene.case.load.relax_time)
+        state = scene.measure() if not touching else scene.settle("prepare", min_time=scene.case.load.relax_time)
         force = scene.dem.wall_force("piston", state["walls"])[0]
+        stiffness = (force - before) / step if touching else None
         say(f"prepare N = {n}: piston at {at * 1e3:.3f} mm, force {force:.4g} N")
     # Then relaxed by LIGGGHTS to PRE_RATIO at rest, so that the increment is the only load.
     ratio, t = static_ratio(scene.dem)[0], time.perf_counter()
