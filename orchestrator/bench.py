@@ -215,6 +215,8 @@ def main(argv=None) -> int:
     ap.add_argument("--sweep-budget", type=float, default=60.0, help="limit per sweep setting (s)")
     ap.add_argument("--frictional-sizes", type=int, nargs="*", default=None,
                     help="sizes with a frictional packing too (default: the two smallest of --sizes)")
+    ap.add_argument("--methods", nargs="+", default=None,
+                    help="run only these methods (liggghts, eq3.2, eq3.2-exact, eq3.1, eq3.2-cg, eq3.2-superlu)")
     ap.add_argument("--out", type=Path, default=OUT)
     a = ap.parse_args(argv)
     out = a.out
@@ -246,6 +248,7 @@ def main(argv=None) -> int:
             methods += [("eq3.1", "eq3.1", "direct", False)] if friction is None else []
             methods += [("eq3.2-cg", "eq3.2", "cg", False), ("eq3.2-superlu", "eq3.2", "superlu", False)] \
                 if n == middle and friction is not None else []
+            methods = [m for m in methods if a.methods is None or m[0] in a.methods]
             runs = []
             zeta, c = baseline[n]
             for method, mode, solver, geometric in methods:

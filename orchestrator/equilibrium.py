@@ -358,7 +358,9 @@ def _trust_step(exact, h, free, rhs, grad, modes, limit, sol) -> np.ndarray | No
     scale = sp.diags(np.where(free, np.maximum(h.diagonal(), 0.0), 0.0))
     shift = 0.0
     for _ in range(LM_TRIES):
-        solver = LinearSolver("direct", 0.0, pivot=0.1)
+        # SuperLU with threshold pivoting: MUMPS' LDLᵀ of these indefinite matrices took
+        # 24 GB (delayed pivots) on a 10k frictional packing.
+        solver = LinearSolver("superlu", 0.0, pivot=0.1)
         matrix = _restrict(exact + shift * scale, free)
         try:
             dx = _excluding(lambda r: solver.solve(matrix, r, b"exact"), rhs, modes)
