@@ -2,7 +2,7 @@
 
 For each size N a ``compress`` packing (cases/compress.toml, tube lengthened to hold N
 balls) is prepared once by LIGGGHTS alone: fill, settle, the piston pushed on (by
-COMPACT_STEP until it touches, then half the way to PRE_FORCE on the measured column
+COMPACT_STEP until it touches, then towards 1.2 PRE_FORCE on the measured column
 stiffness, PRE_STEP … 20 PRE_STEP) until it carries PRE_FORCE, then relaxed to PRE_RATIO. Its centres are cached in runs/bench-accel/state-N.npz. Every method then
 starts from them in a fresh LIGGGHTS: same centres, at rest, no contact history, the
 piston pushed further in by INCREMENT × the mean pair overlap. All methods of one N run
@@ -93,9 +93,10 @@ def prepare(n: int, out: Path, say, friction: float | None = None) -> dict:
         elif stiffness is None or stiffness <= 0:
             step = PRE_STEP
         else:
-            # Half the way to PRE_FORCE on the column's measured stiffness (a long column
-            # is soft: fixed steps would take a hundred settles).
-            step = min(max(0.5 * (PRE_FORCE - force) / stiffness, PRE_STEP), 20 * PRE_STEP)
+            # On the column's measured stiffness to 1.2 PRE_FORCE, at most 20 PRE_STEP (a
+            # long column is soft: fixed steps would take a hundred settles; aiming at
+            # PRE_FORCE itself would approach it only asymptotically).
+            step = min(max((1.2 * PRE_FORCE - force) / stiffness, PRE_STEP), 20 * PRE_STEP)
         before = force
         scene.move_piston(step)
         at -= step
