@@ -61,6 +61,9 @@ BAD = {
     "accelerator window too short": (edit("accelerator", "window", 2), "accelerator.window"),
     "unknown linear solver": (edit("accelerator", "linear_solver", "magic"), "accelerator.linear_solver"),
     "accelerator tolerance 0": (edit("accelerator", "tolerance", 0.0), "accelerator.tolerance"),
+    "fem elements around not in quarters": (edit("fem", "around", 30), "fem.around"),
+    "fem poisson ratio 0.5": (edit("fem", "poisson_ratio", 0.5), "fem.poisson_ratio"),
+    "fem young modulus with wrong unit": (edit("fem", "young_modulus", "200 GPa m"), "fem.young_modulus"),
 }
 
 
