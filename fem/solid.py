@@ -108,6 +108,11 @@ class Solid:
             residual += term
             jacobian += ufl.derivative(term, self.u, self.w)
         self._forms = fem.form(residual), fem.form(jacobian)
+        n = self.V.dofmap.index_map.size_local * self.V.dofmap.index_map_bs
+        self._free = np.ones(n, dtype=bool)
+        for bc in self.bcs:
+            dofs = bc.dof_indices()[0]
+            self._free[dofs[dofs < n]] = False
 
     # --- material at the quadrature points -----------------------------------------------
 
@@ -138,9 +143,7 @@ class Solid:
 
     def _free_norm(self, b: PETSc.Vec) -> float:
         """‖R‖ without the Dirichlet rows (those hold the boundary-value error, not force)."""
-        r = b.array_r.copy()
-        for bc in self.bcs:
-            r[bc.dof_indices()[0][bc.dof_indices()[0] < len(r)]] = 0.0
+        r = b.array_r[self._free]
         return float(np.sqrt(self.comm.allreduce(np.dot(r, r), op=MPI.SUM)))
 
     def _linear_solver(self, A: PETSc.Mat) -> PETSc.KSP:

@@ -59,10 +59,11 @@ class Tube:
             DieContact(self.solid, setup.die, OUTER, round_radius=blank.outer_radius)
         self.wall = InnerWall(self.solid.V, self.facets)
         self.stroke = 0.0
-        x = self.solid.V.tabulate_dof_coordinates()
+        self.X = x = self.solid.V.tabulate_dof_coordinates()   # reference node positions (mm)
         self._rear = fem.Function(self.solid.V)
         self._rear.x.array.reshape(-1, 3)[np.isclose(x[:, 0], blank.start), 0] = 1.0
         self._outer = fem.locate_dofs_topological(self.solid.V, 2, self.facets.find(OUTER))
+        self._radial_lines = _radial_lines(x, blank)
 
     @property
     def modelled(self) -> dict:
@@ -95,7 +96,8 @@ class Tube:
         s = self.setup
         inc = Increment(self.stroke, False, 0, 0, 0, 0.0)
         step, cuts = stroke - self.stroke, 0
-        while self.stroke < stroke - 1e-12 * max(1.0, abs(stroke)):
+        reached = stroke - 1e-12 * max(1.0, abs(stroke))
+        while self.stroke < reached:
             target = min(stroke, self.stroke + step)
             self.solid.save()
             if self.contact is not None:
@@ -108,7 +110,7 @@ class Tube:
                 self.solid.commit()
                 self.stroke = target
                 inc.substeps += 1
-                step = min(1.5 * step, stroke - self.stroke) if self.stroke < stroke else step
+                step = min(1.5 * step, stroke - self.stroke)
                 cuts = 0
                 continue
             self.solid.restore()
@@ -118,7 +120,7 @@ class Tube:
             if cuts > s.max_cutbacks:
                 break
             step *= 0.5
-        inc.stroke, inc.converged = self.stroke, self.stroke >= stroke - 1e-12 * max(1.0, abs(stroke))
+        inc.stroke, inc.converged = self.stroke, self.stroke >= reached
         inc.time_s = time.perf_counter() - t0
         return inc
 
@@ -136,7 +138,7 @@ class Tube:
         """Largest die penetration (mm) of the outer wall's nodes."""
         if self.contact is None:
             return 0.0
-        x = self.solid.V.tabulate_dof_coordinates()[self._outer]
+        x = self.X[self._outer]
         r = self.setup.blank.outer_radius
         x[:, 1:] *= r / np.linalg.norm(x[:, 1:], axis=1, keepdims=True)
         return self.contact.max_penetration(x + self.solid.u.x.array.reshape(-1, 3)[self._outer])
@@ -148,16 +150,9 @@ class Tube:
     def wall_thickness(self) -> tuple[np.ndarray, np.ndarray]:
         """Deformed wall thickness (mm) on the radial lines of the blank through its
         vertex nodes: (dof pairs (k, 2) inner–outer, thickness (k,))."""
-        x = self.solid.V.tabulate_dof_coordinates()
-        u = self.solid.u.x.array.reshape(-1, 3)
-        b = self.setup.blank
-        r = np.hypot(x[:, 1], x[:, 2])
-        key = np.round(np.c_[x[:, 0], np.arctan2(x[:, 2], x[:, 1])] * 1e6).astype(np.int64)
-        inner = np.flatnonzero(np.isclose(r, b.inner_radius))
-        outer = np.flatnonzero(np.isclose(r, b.outer_radius))
-        lookup = {tuple(k): i for i, k in zip(outer, key[outer])}
-        pairs = np.array([(i, lookup[tuple(k)]) for i, k in zip(inner, key[inner]) if tuple(k) in lookup])
-        return pairs, np.linalg.norm((x + u)[pairs[:, 1]] - (x + u)[pairs[:, 0]], axis=1)
+        pairs = self._radial_lines
+        x = self.X + self.solid.u.x.array.reshape(-1, 3)
+        return pairs, np.linalg.norm(x[pairs[:, 1]] - x[pairs[:, 0]], axis=1)
 
     def write_fields(self, xdmf: io.XDMFFile, t: float):
         """Displacement and wall thickness at the mesh's nodes, equivalent plastic strain
@@ -177,3 +172,14 @@ class Tube:
         ep.x.array[:] = self.solid.equivalent_plastic_strain().mean(axis=1)[: len(ep.x.array)]
         for f in (u1, t1, ep):
             xdmf.write_function(f, t)
+
+
+def _radial_lines(x: np.ndarray, blank: Blank) -> np.ndarray:
+    """Dof pairs (k, 2), inner and outer node on the same radial line of the blank (same
+    axial position and angle), from the reference node positions x (n, 3)."""
+    r = np.hypot(x[:, 1], x[:, 2])
+    key = np.round(np.c_[x[:, 0], np.arctan2(x[:, 2], x[:, 1])] * 1e6).astype(np.int64)
+    inner = np.flatnonzero(np.isclose(r, blank.inner_radius))
+    outer = np.flatnonzero(np.isclose(r, blank.outer_radius))
+    lookup = {tuple(k): i for i, k in zip(outer, key[outer])}
+    return np.array([(i, lookup[tuple(k)]) for i, k in zip(inner, key[inner]) if tuple(k) in lookup])

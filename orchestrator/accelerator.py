@@ -91,8 +91,23 @@ class Pulled:
 def contact_keys(pairs: PairContacts, walls: WallContacts) -> frozenset:
     """The contact set: (i, j), i < j, per pair (LIGGGHTS lists either order), and
     (particle, −1 − mesh) per particle–wall contact."""
-    return frozenset(zip(np.minimum(pairs.i, pairs.j).tolist(), np.maximum(pairs.i, pairs.j).tolist())) | frozenset(
-        zip(walls.particle.tolist(), (-1 - walls.mesh).tolist()))
+    return frozenset(_pair_keys(pairs)) | frozenset(zip(walls.particle.tolist(), (-1 - walls.mesh).tolist()))
+
+
+def _pair_keys(pairs: PairContacts) -> list[tuple[int, int]]:
+    """(i, j) with i < j per pair contact (LIGGGHTS lists either order)."""
+    return list(zip(np.minimum(pairs.i, pairs.j).tolist(), np.maximum(pairs.i, pairs.j).tolist()))
+
+
+def _facet_keys(walls: WallContacts) -> list[tuple[int, int, int]]:
+    """(particle, mesh, triangle) per wall contact."""
+    return list(zip(walls.particle.tolist(), walls.mesh.tolist(), walls.triangle.tolist()))
+
+
+def _absent(keys: list, present: list) -> np.ndarray:
+    """Boolean mask of the ``keys`` not among ``present``."""
+    known = set(present)
+    return np.array([k not in known for k in keys], dtype=bool)
 
 
 def static_ratio(dem: Dem) -> tuple[float, frozenset, PairContacts, WallContacts]:
@@ -156,14 +171,10 @@ class Accelerator:
             grown_pairs, grown_walls = dem.contacts()
         finally:
             dem.set_radii(radius)
-        touching = set(zip(np.minimum(pairs.i, pairs.j).tolist(), np.maximum(pairs.i, pairs.j).tolist()))
-        new = np.array([k not in touching for k in zip(np.minimum(grown_pairs.i, grown_pairs.j).tolist(),
-                                                       np.maximum(grown_pairs.i, grown_pairs.j).tolist())], bool)
+        new = _absent(_pair_keys(grown_pairs), _pair_keys(pairs))
         i, j = grown_pairs.i[new], grown_pairs.j[new]
         pair_gap = grown_pairs.overlap[new] - NEAR_SKIN * (radius[i - 1] + radius[j - 1])
-        touching = set(zip(walls.particle.tolist(), walls.mesh.tolist(), walls.triangle.tolist()))
-        new = np.array([k not in touching for k in zip(grown_walls.particle.tolist(), grown_walls.mesh.tolist(),
-                                                       grown_walls.triangle.tolist())], bool)
+        new = _absent(_facet_keys(grown_walls), _facet_keys(walls))
         p = grown_walls.particle[new]
         wall_gap = grown_walls.overlap[new] - NEAR_SKIN * radius[p - 1]
         return (np.c_[i, j], pair_gap), (p, grown_walls.point[new].reshape(-1, 3), wall_gap)

@@ -3,7 +3,8 @@
 For each size N a ``compress`` packing (cases/compress.toml, tube lengthened to hold N
 balls) is prepared once by LIGGGHTS alone: fill, settle, the piston pushed on (by
 COMPACT_STEP until it touches, then towards 1.2 PRE_FORCE on the measured column
-stiffness, PRE_STEP … 20 PRE_STEP) until it carries PRE_FORCE, then relaxed to PRE_RATIO. Its centres are cached in runs/bench-accel/state-N.npz. Every method then
+stiffness, PRE_STEP … 20 PRE_STEP) until it carries PRE_FORCE, then relaxed to PRE_RATIO.
+Its centres are cached in runs/bench-accel/state-N.npz. Every method then
 starts from them in a fresh LIGGGHTS: same centres, at rest, no contact history, the
 piston pushed further in by INCREMENT × the mean pair overlap. All methods of one N run
 one after the other in this process (the machine is shared: compare within a run).

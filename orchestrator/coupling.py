@@ -110,7 +110,7 @@ class BulgeScene(DemScene):
         band = (point[:, 0] > lo) & (point[:, 0] < hi)
         radial = point[band, 1:] / np.linalg.norm(point[band, 1:], axis=1, keepdims=True)
         pressure = np.einsum("ij,ij->i", force[band, 1:], radial).sum() / (2 * math.pi * tube.bore_radius * (hi - lo))
-        x = self.tube.solid.V.tabulate_dof_coordinates() * MM
+        x = self.tube.X * MM
         u = self.tube.solid.u.x.array.reshape(-1, 3) * MM
         r = np.hypot(x[:, 1], x[:, 2])
         nodes = (x[:, 0] > lo) & (x[:, 0] < hi)

@@ -35,8 +35,8 @@ from orchestrator.network import Network
 
 RANK_TOLERANCE = 1e-8   # a particle's own stiffness block with λmin < this·λmax is singular
 CG_MAX_ITERATIONS = 5000
-RECYCLE_ITERATIONS = 10  # CG preconditioned by the previous factorisation, before refactorising,
-RECYCLE_TOLERANCE = 1e-10   # to this relative residual
+RECYCLE_ITERATIONS = 10    # CG steps preconditioned by the previous factorisation before a new one
+RECYCLE_TOLERANCE = 1e-10   # relative residual those CG steps must reach
 LM_TRIES = 3            # shifts 0, 1e-3, 1e-2 of the Gauss–Newton diagonal
 OUTLIERS = 0.02         # at most this fraction of balls beyond the trust radius are held, not followed
 UNSTABLE_LIMIT = 0.3    # more than this fraction of balls unstable: the whole network is a mechanism
@@ -549,4 +549,4 @@ def _coulomb(p: _Problem, x: np.ndarray, settings: Settings, linear: LinearSolve
     return x
 
 
-__all__ = ["Settings", "Solution", "EquilibriumError", "solve", "potential"]
+__all__ = ["Settings", "Solution", "EquilibriumError", "LinearSolver", "solve", "potential"]
