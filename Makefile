@@ -13,7 +13,7 @@ DEBIAN_PACKAGES = liggghts libliggghts-dev liggghts-doc python3-dolfinx python3-
 	python3-pytest python3-tqdm python3-pint python3-pydantic openmpi-bin libopenblas0-pthread
 STAMP = .cache/setup.stamp
 
-.PHONY: setup run test settle compress bulge compare-bulge settle-mpi bench-accel validate-fem perf-fem clean
+.PHONY: setup run test settle compress bulge compare-bulge elbow elbow-paper compare-elbow settle-mpi bench-accel validate-fem perf-fem clean
 setup: $(STAMP)
 $(STAMP): Makefile
 	@missing=$$(for p in $(DEBIAN_PACKAGES); do dpkg-query -W -f='$${Status}\n' $$p 2>/dev/null \
@@ -27,7 +27,7 @@ $(STAMP): Makefile
 	@$(PYTHON) -c "import dolfinx, gmsh, meshio, mpi4py, h5py, scipy, matplotlib, pint, pydantic, pytest"
 	@mkdir -p .cache && touch $@
 
-run: compress
+run: elbow
 
 settle: setup
 	$(PYTHON) -m orchestrator run cases/settle.toml --out runs/settle
@@ -38,14 +38,31 @@ compress: setup
 bulge: setup
 	$(PYTHON) -m orchestrator run cases/bulge.toml --out runs/bulge
 
-# bulge with the accelerator off, eq. 3.2 and eq. 3.1, side by side (case variants in runs/compare-bulge/).
+# Push-bending to a 90° elbow (coarse: ~10k balls, 32 elements around).
+elbow: setup
+	$(PYTHON) -m orchestrator run cases/elbow.toml --out runs/elbow
+
+# The paper's parameters (R = 90 mm, 1.58 mm balls, 64 around, 5 elements per ball along): long, not in CI.
+elbow-paper: setup
+	$(PYTHON) -m orchestrator run cases/elbow-paper.toml --out runs/elbow-paper
+
+# A case with the accelerator off, eq. 3.2 and eq. 3.1 (case variants and runs in runs/compare-$(1)/).
 COMPARE_MODES = off eq3.2 eq3.1
-compare-bulge: setup
-	mkdir -p runs/compare-bulge
+define compare_modes
+	mkdir -p runs/compare-$(1)
 	for m in $(COMPARE_MODES); do \
-	  sed 's/^\[output\]/[accelerator]\nmode = "'$$m'"\n\n[output]/' cases/bulge.toml > runs/compare-bulge/bulge-$$m.toml && \
-	  $(PYTHON) -m orchestrator run runs/compare-bulge/bulge-$$m.toml --out runs/compare-bulge/$$m || exit 1; \
+	  sed 's/^\[output\]/[accelerator]\nmode = "'$$m'"\n\n[output]/' cases/$(1).toml > runs/compare-$(1)/$(1)-$$m.toml && \
+	  $(PYTHON) -m orchestrator run runs/compare-$(1)/$(1)-$$m.toml --out runs/compare-$(1)/$$m || exit 1; \
 	done
+endef
+
+# elbow in the three modes, side by side, with the Table-1-style runs/compare-elbow/table.json.
+compare-elbow: setup
+	$(call compare_modes,elbow)
+	$(PYTHON) -m orchestrator compare $(addprefix runs/compare-elbow/,$(COMPARE_MODES)) --out runs/compare-elbow/compare.png --table runs/compare-elbow/table.json
+
+compare-bulge: setup
+	$(call compare_modes,bulge)
 	$(PYTHON) -m orchestrator compare $(addprefix runs/compare-bulge/,$(COMPARE_MODES)) --out runs/compare-bulge/compare.png
 
 settle-mpi: setup

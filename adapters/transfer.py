@@ -10,6 +10,7 @@ barycentric weights of its contact point: Σ F and Σ X × F are kept.
 from __future__ import annotations
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from adapters.dem import WallContacts
 from meshes.tube import TriMesh
@@ -44,3 +45,67 @@ def wall_loads(walls: WallContacts, mesh_index: int, points_mm: np.ndarray, tria
         raise ValueError(f"wall contact on triangle {tri.max()} of a wall of {len(triangles)} triangles")
     corners = points_mm[triangles[tri]]
     return tri, barycentric(walls.point[on] / MM, corners), -walls.force[on]
+
+
+def ring_layout(reference: np.ndarray) -> np.ndarray:
+    """The wall nodes of a straight blank (axis x) as rings: indices (stations, around)
+    into ``reference`` (n, 3), stations by increasing x, each ring by angle about x."""
+    x = np.round(reference[:, 0], 9)
+    stations = np.unique(x)
+    rings = [np.flatnonzero(x == s) for s in stations]
+    if len({len(r) for r in rings}) != 1:
+        raise ValueError("wall nodes do not form rings of equal size")
+    angle = np.arctan2(reference[:, 2], reference[:, 1])
+    return np.array([r[np.argsort(angle[r])] for r in rings])
+
+
+def section_frames(rings: np.ndarray, angle: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Centre (s, 3) and orthonormal frame (s, 3, 3) of each ring of points (s, a, 3):
+    columns tangent t (the normal of the ring's best-fit plane, pointing from ring to
+    ring), e1 (the ring's cos-weighted direction, angles ``angle`` (a,) of its nodes in
+    the blank), e2 = t × e1."""
+    c = rings.mean(axis=1)
+    t = np.linalg.svd(rings - c[:, None])[2][:, -1]
+    t *= np.sign(np.einsum("sd,sd->s", t, np.gradient(c, axis=0)))[:, None]
+    e1 = np.einsum("a,sad->sd", np.cos(angle), rings - c[:, None])
+    e1 -= np.einsum("sd,sd->s", e1, t)[:, None] * t
+    e1 /= np.linalg.norm(e1, axis=1, keepdims=True)
+    return c, np.stack([t, e1, np.cross(t, e1)], axis=2)
+
+
+def transport(x: np.ndarray, before: tuple, after: tuple) -> np.ndarray:
+    """Points x (k, 3) carried with the tube's sections from frames ``before`` to
+    ``after`` (each (centres (s, 3), frames (s, 3, 3)) of :func:`section_frames`): each
+    point's coordinates in the two rings around it, moved with those rings and blended
+    by its axial position between them; beyond the end rings, with the end ring. Exact
+    for a rigid motion of the whole tube."""
+    ca, Ra = before
+    cb, Rb = after
+    s = len(ca)
+    k = cKDTree(ca).query(x)[1]
+    dk = np.einsum("kd,kd->k", x - ca[k], Ra[k][:, :, 0])
+    j = np.clip(np.where(dk >= 0, k + 1, k - 1), 0, s - 1)
+    dj = np.einsum("kd,kd->k", x - ca[j], Ra[j][:, :, 0])
+    between = (j != k) & (np.sign(dj) != np.sign(dk))
+    wk = np.where(between, np.abs(dj) / np.maximum(np.abs(dj) + np.abs(dk), 1e-300), 1.0)
+
+    def carried(i):
+        local = np.einsum("kdc,kd->kc", Ra[i], x - ca[i])
+        return cb[i] + np.einsum("kdc,kc->kd", Rb[i], local)
+    return wk[:, None] * carried(k) + (1 - wk)[:, None] * carried(j)
+
+
+def plug_loads(points: np.ndarray, centre: np.ndarray, force: np.ndarray, moment: np.ndarray) -> np.ndarray:
+    """Nodal forces (n, 3) on ``points`` (n, 3) of a face carrying a rigid plug: the
+    least-squares-smallest set with Σ f = ``force`` and Σ (p − centre) × f = ``moment``."""
+    r = points - centre
+    n = len(points)
+    A = np.zeros((6, 3 * n))
+    for d in range(3):
+        A[d, d::3] = 1.0
+    rx, ry, rz = r.T
+    A[3, 1::3], A[3, 2::3] = -rz, ry       # (r × f)_x = r_y f_z − r_z f_y
+    A[4, 0::3], A[4, 2::3] = rz, -rx
+    A[5, 0::3], A[5, 1::3] = -ry, rx
+    f, *_ = np.linalg.lstsq(A, np.r_[force, moment], rcond=None)
+    return f.reshape(n, 3)

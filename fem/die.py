@@ -83,9 +83,13 @@ class DieContact:
     blank straight along x), each reference point is first projected radially onto
     the round tube, so the die meets the tube the mesh stands for."""
 
-    def __init__(self, solid, die: Die, tag: int, round_radius: float | None = None):
+    def __init__(self, solid, die: Die, tag: int, round_radius: float | None = None,
+                 inside_radius: float | None = None, region=None):
+        """``inside_radius``: instead of the die's bore, a support from inside that keeps
+        the facets at least this far from the centreline (frictionless), only where the
+        UFL indicator ``region(X)`` of the reference coordinates is 1."""
         self.solid, self.die, self.tag = solid, die, tag
-        X = ufl.SpatialCoordinate(solid.mesh)
+        X0 = X = ufl.SpatialCoordinate(solid.mesh)
         if round_radius is not None:
             scale = round_radius / ufl.sqrt(X[1] ** 2 + X[2] ** 2)
             X = ufl.as_vector([X[0], scale * X[1], scale * X[2]])
@@ -93,17 +97,23 @@ class DieContact:
         self.start = fem.Function(solid.V)           # u at the start of the increment
         x = ufl.variable(X + u)
         d = die.distance(x)
-        self.gap = d - die.radius                     # penetration where > 0
+        inside = inside_radius is not None
+        self.gap = inside_radius - d if inside else d - die.radius   # penetration where > 0
         pressure = die.penalty * ufl.max_value(self.gap, 0.0)
-        self.normal = ufl.diff(d, x)                  # ∂d/∂x, unit, away from the centreline
+        if region is not None:
+            pressure = pressure * region(X0)
+        # The pushing direction reversed: the die pushes towards the centreline, the
+        # support away from it.
+        self.normal = -ufl.diff(d, x) if inside else ufl.diff(d, x)
         slip = u - self.start
         slip_t = slip - ufl.dot(slip, self.normal) * self.normal
         eps = die.slip_regularisation
+        friction = 0.0 if inside else die.friction
         self.pressure = pressure
-        self.friction_traction = -die.friction * pressure * slip_t / ufl.sqrt(ufl.dot(slip_t, slip_t) + eps ** 2)
+        self.friction_traction = -friction * pressure * slip_t / ufl.sqrt(ufl.dot(slip_t, slip_t) + eps ** 2)
         ds = self.ds = solid.ds(tag, metadata={"quadrature_degree": QUADRATURE_DEGREE})
         term = pressure * ufl.dot(self.normal, v) * ds
-        if die.friction > 0:
+        if friction > 0:
             term -= ufl.dot(self.friction_traction, v) * ds
         solid.add_residual(term)
 
@@ -112,12 +122,10 @@ class DieContact:
 
     def reaction(self) -> np.ndarray:
         """Total force of the die on the tube (N), normal and friction parts summed."""
-        ds = self.ds
-        out = []
-        for k in range(3):
-            local = fem.assemble_scalar(fem.form((-self.pressure * self.normal[k] + self.friction_traction[k]) * ds))
-            out.append(self.solid.comm.allreduce(local, op=MPI.SUM))
-        return np.array(out)
+        if not hasattr(self, "_reaction"):
+            self._reaction = [fem.form((-self.pressure * self.normal[k] + self.friction_traction[k]) * self.ds)
+                              for k in range(3)]
+        return np.array([self.solid.comm.allreduce(fem.assemble_scalar(f), op=MPI.SUM) for f in self._reaction])
 
     def normal_force(self) -> float:
         """∫ k⟨g⟩₊ dA (N): the die's total normal force magnitude."""

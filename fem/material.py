@@ -73,6 +73,7 @@ class Steel:
 
 
 MODELS = ("linear_elastic", "elastic", "small_strain_j2", "finite_strain_j2")
+FINITE = ("elastic", "finite_strain_j2")      # state: C̄p⁻¹, the identity when virgin
 
 
 def choose_model(steel: Steel, large_rotations: bool) -> str:
@@ -92,7 +93,7 @@ class State:
 
     @classmethod
     def initial(cls, k: int, model: str) -> "State":
-        plastic = np.tile(np.eye(3), (k, 1, 1)) if model == "finite_strain_j2" else np.zeros((k, 3, 3))
+        plastic = np.tile(np.eye(3), (k, 1, 1)) if model in FINITE else np.zeros((k, 3, 3))
         return cls(plastic, np.zeros(k))
 
     def copy(self) -> "State":

@@ -13,13 +13,15 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+import ufl
 from dolfinx import fem, io
+from mpi4py import MPI
 
 from fem.die import Die, DieContact
 from fem.material import Steel
 from fem.solid import NewtonReport, Solid
 from fem.transfer import InnerWall, nodal_forces
-from meshes.blank import OUTER, REAR, SYMMETRY, Blank, build
+from meshes.blank import FRONT, INNER, OUTER, REAR, SYMMETRY, Blank, build
 
 
 @dataclass(frozen=True)
@@ -29,6 +31,8 @@ class TubeSetup:
     model: str                       # see fem.material.MODELS
     die: Die | None = None
     max_cutbacks: int = 5
+    foundation: float = 0.0          # N/mm³: filler stiffness predictor on the inner wall (0: none)
+    front_plug: float = 0.0          # mm: length of the leading plug inside the front end (0: none)
     newton_rtol: float = 1e-8
     newton_atol: float = 1e-8        # N: above the assembly's residual floor (~1e-8 N)
 
@@ -57,12 +61,20 @@ class Tube:
             self.solid.fix(2, SYMMETRY)
         self.contact = None if setup.die is None else \
             DieContact(self.solid, setup.die, OUTER, round_radius=blank.outer_radius)
+        self.plug = None
+        if setup.front_plug > 0 and setup.die is not None:
+            self.plug = self._leading_plug(setup.die, setup.front_plug)
         self.wall = InnerWall(self.solid.V, self.facets)
+        self._increment_start = fem.Function(self.solid.V)
+        self._rate = np.zeros_like(self.solid.u.x.array)   # predictor: du/dstroke of the last sub-step
+        if setup.foundation > 0:
+            self.solid.add_residual(self._foundation(setup.foundation))
         self.stroke = 0.0
         self.X = x = self.solid.V.tabulate_dof_coordinates()   # reference node positions (mm)
         self._rear = fem.Function(self.solid.V)
         self._rear.x.array.reshape(-1, 3)[np.isclose(x[:, 0], blank.start), 0] = 1.0
         self._outer = fem.locate_dofs_topological(self.solid.V, 2, self.facets.find(OUTER))
+        self._front = fem.locate_dofs_topological(self.solid.V, 2, self.facets.find(FRONT))
         self._radial_lines = _radial_lines(x, blank)
 
     @property
@@ -74,7 +86,48 @@ class Tube:
                 "material": s.model, "hardening": "none" if s.steel.yield_stress is None else
                 f"Swift, sigma0 {s.steel.yield_stress} MPa, K {s.steel.strength} MPa, n {s.steel.exponent}",
                 "die": "none" if s.die is None else
-                f"rigid analytic, penalty {s.die.penalty:g} N/mm3, friction {s.die.friction}"}
+                f"rigid analytic, penalty {s.die.penalty:g} N/mm3, friction {s.die.friction}",
+                "leading_plug": "none" if self.plug is None else
+                f"{s.front_plug:g} mm inside the front end, following the die centreline, frictionless"}
+
+    def _leading_plug(self, die: Die, length: float) -> DieContact:
+        """A plug inside the front end, ``length`` mm long, that follows the die's
+        centreline (it is centred by the wall in the die's bore): the inner wall there
+        stays at least r_i − clearance from the centreline, frictionless, with the die's
+        penalty. It keeps the free front section round as a plug in the tube's end does."""
+        blank = self.setup.blank
+        front = blank.start + blank.length
+        clearance = die.radius - blank.outer_radius
+        return DieContact(self.solid, die, INNER, round_radius=blank.inner_radius,
+                          inside_radius=blank.inner_radius - clearance,
+                          region=lambda X: ufl.conditional(ufl.ge(X[0], front - length), 1.0, 0.0))
+
+    def plug_reaction(self) -> np.ndarray:
+        """Force (3,) N of the leading plug on the tube."""
+        return np.zeros(3) if self.plug is None else self.plug.reaction()
+
+    def _foundation(self, k: float):
+        """Residual of the filler stiffness predictor: a Winkler foundation of k N/mm³ on the
+        inner wall, against the wall's normal displacement since the start of the
+        coupling increment (normal of the wall there). The particle forces of the last DEM
+        state stay dead loads; this term only stiffens the FEM step against the motion
+        the filler will resist, and the next DEM state replaces it."""
+        s = self.solid
+        F0 = ufl.Identity(3) + ufl.grad(self._increment_start)
+        n = ufl.dot(ufl.inv(F0).T, ufl.FacetNormal(self.mesh))
+        n = n / ufl.sqrt(ufl.dot(n, n))
+        self._foundation_force = ufl.dot(s.u - self._increment_start, n) * k * n
+        return ufl.dot(self._foundation_force, s.v) * s.ds(INNER)
+
+    def foundation_force(self) -> np.ndarray:
+        """Resultant (3,) N of the foundation on the wall at the present state."""
+        if self.setup.foundation <= 0:
+            return np.zeros(3)
+        if not hasattr(self, "_foundation_forms"):
+            ds = self.solid.ds(INNER)
+            self._foundation_forms = [fem.form(-self._foundation_force[k] * ds) for k in range(3)]
+        return np.array([self.solid.comm.allreduce(fem.assemble_scalar(f), op=MPI.SUM)
+                         for f in self._foundation_forms])
 
     # --- loads ---------------------------------------------------------------------------
 
@@ -88,26 +141,43 @@ class Tube:
         the next increment."""
         self.solid.point_forces = self.wall.to_nodes(triangle, barycentric, forces)
 
+    def add_front_forces(self, centre: np.ndarray, force: np.ndarray, moment: np.ndarray):
+        """A rigid plug's load on the front face: resultant ``force`` (3,) N and ``moment``
+        (3,) N·mm about ``centre`` (3,) mm (deformed), spread over the face's nodes
+        (adapters.transfer.plug_loads), added to the nodal forces of the next increment."""
+        from adapters.transfer import plug_loads
+
+        nodes = self._front
+        x = self.X[nodes] + self.solid.u.x.array.reshape(-1, 3)[nodes]
+        self.solid.point_forces.reshape(-1, 3)[nodes] += plug_loads(x, centre, force, moment)
+
     def advance(self, stroke: float) -> Increment:
-        """Push the punch to ``stroke`` (mm). A sub-step that fails is undone and halved,
-        up to max_cutbacks times in a row; after a success the step grows back (×1.5, up
-        to the whole remainder)."""
+        """Push the punch to ``stroke`` (mm). Each sub-step starts from the last sub-step's
+        displacement rate du/dstroke extrapolated (a tube flowing through the die moves
+        alike from step to step). A sub-step that fails is undone and halved, up to
+        max_cutbacks times in a row; after a success the step grows back (×1.5, up to the
+        whole remainder)."""
         t0 = time.perf_counter()
         s = self.setup
         inc = Increment(self.stroke, False, 0, 0, 0, 0.0)
         step, cuts = stroke - self.stroke, 0
+        self._increment_start.x.array[:] = self.solid.u.x.array
         reached = stroke - 1e-12 * max(1.0, abs(stroke))
         while self.stroke < reached:
             target = min(stroke, self.stroke + step)
             self.solid.save()
-            if self.contact is not None:
-                self.contact.begin_increment()
+            for contact in (self.contact, self.plug):
+                if contact is not None:
+                    contact.begin_increment()
+            start = self.solid.u.x.array.copy()
+            self.solid.u.x.array[:] += self._rate * (target - self.stroke)
             self.punch.x.array[:] = target
             report = self.solid.newton(rtol=s.newton_rtol, atol=s.newton_atol)
             inc.reports.append(report)
             inc.newton_iterations += report.iterations
             if report.converged:
                 self.solid.commit()
+                self._rate = (self.solid.u.x.array - start) / (target - self.stroke)
                 self.stroke = target
                 inc.substeps += 1
                 step = min(1.5 * step, stroke - self.stroke)

@@ -31,6 +31,16 @@ class Centreline:
         t = np.array([math.cos(a), math.sin(a), 0.0])
         return p + self.exit_length * t, t
 
+    def at(self, s: np.ndarray) -> np.ndarray:
+        """Points (k, 3) at arc lengths ``s`` (k,) from the start (beyond the exit straight's
+        end, along its tangent)."""
+        L, R, a = self.straight_length, self.bend_radius, self.bend_angle
+        s = np.asarray(s, float)
+        phi = np.clip((s - L) / R, 0.0, a) if R > 0 else np.zeros_like(s)
+        out = np.stack([np.minimum(s, L) + R * np.sin(phi), R * (1 - np.cos(phi)), 0 * s], axis=1)
+        beyond = np.maximum(s - L - R * a, 0.0)
+        return out + beyond[:, None] * np.array([math.cos(a), math.sin(a), 0.0])
+
     def axis_point(self, x: np.ndarray) -> np.ndarray:
         """The centreline point nearest to each of the points ``x`` (n, 3)."""
         L, R, a = self.straight_length, self.bend_radius, self.bend_angle

@@ -16,11 +16,13 @@ from pydantic import BaseModel, Field, root_validator, validator
 
 UREG = pint.UnitRegistry()
 SI_UNITS = {"m": "length", "kg/m^3": "density", "N/m": "stiffness", "Pa": "pressure",
-            "s": "time", "m/s": "velocity", "m/s^2": "acceleration", "rad": "angle"}
+            "s": "time", "m/s": "velocity", "m/s^2": "acceleration", "rad": "angle",
+            "N/m^3": "stiffness per area"}
 EXAMPLES = {"m": "30 mm", "kg/m^3": "7800 kg/m^3", "N/m": "2e5 N/m", "Pa": "193 GPa",
-            "s": "1e-6 s", "m/s": "0.5 m/s", "m/s^2": "9.81 m/s^2", "rad": "90 deg"}
+            "s": "1e-6 s", "m/s": "0.5 m/s", "m/s^2": "9.81 m/s^2", "rad": "90 deg",
+            "N/m^3": "1e10 N/m^3"}
 
-SCENES = ("settle", "compress")
+SCENES = ("settle", "compress", "bulge", "elbow")
 
 
 class CaseError(ValueError):
@@ -162,6 +164,10 @@ class Load(Section):
     increments: int = Field(1, ge=1, le=100000)
     piston_speed: float = Q("m/s", 0.05, gt=0, le=100)
     relax_time: float = Q("s", 0.01, gt=0, le=100)
+    follow_fraction: float = Field(0.1, gt=0, le=1.0, description="elbow: largest ball move per wall update, "
+                                                                   "fraction of the ball diameter")
+    follow_steps: int = Field(50, ge=1, le=1_000_000, description="elbow: LIGGGHTS steps after each wall update")
+    filler_pressure: float = Q("Pa", 0.0, ge=0, le=1e9)   # elbow: the punch face pre-compresses the filler to this
 
 
 class Accelerator(Section):
@@ -178,6 +184,7 @@ class Accelerator(Section):
 
 class Output(Section):
     profile_bins: int = Field(20, ge=1, le=10000)
+    snapshot_every: Optional[int] = Field(None, ge=1, le=100000)   # elbow: VTK of the balls every k increments (and the last)
 
 
 class Fem(Section):
@@ -191,6 +198,7 @@ class Fem(Section):
     yield_stress: Optional[float] = Q("Pa", None, gt=0)
     swift_strength: float = Q("Pa", 0.0, ge=0)
     swift_exponent: float = Field(0.0, ge=0, lt=1)
+    filler_stiffness: float = Q("N/m^3", 0.0, ge=0, le=1e16)   # elbow: see fem.tube.Tube._foundation
 
     @validator("around")
     def _quarters(cls, v):
@@ -199,11 +207,21 @@ class Fem(Section):
         return v
 
 
+class Die(Section):
+    """The rigid die of the elbow scene: its bore follows the tube's centreline (entry
+    straight of the blank's length, the bend, an exit straight)."""
+    clearance: float = Q("m", 1e-5, ge=0, le=0.01)
+    friction: float = Field(0.05, ge=0, le=1)
+    penalty: float = Q("N/m^3", 1e13, gt=0, le=1e18)
+    exit_length: float = Q("m", 0.05, ge=0, le=10.0)
+    leading_plug: float = Q("m", 0.0, ge=0, le=1.0)   # plug in the front end, following the centreline (0: none)
+
+
 class Case(BaseModel):
     class Config:
         extra = "forbid"
 
-    scene: Literal["settle", "compress", "bulge"]
+    scene: Literal["settle", "compress", "bulge", "elbow"]
     tube: Tube
     particles: Particles
     dem: Dem = Dem()
@@ -211,6 +229,7 @@ class Case(BaseModel):
     accelerator: Accelerator = Accelerator()
     output: Output = Output()
     fem: Fem = Fem()
+    die: Die = Die()
 
     @root_validator(skip_on_failure=True)
     def _consistency(cls, v):
@@ -223,15 +242,22 @@ class Case(BaseModel):
         if dem.timestep is not None and dem.timestep > dt_c:
             raise ValueError(f"dem.timestep = {dem.timestep:g} s: above the critical step "
                              f"{dt_c:.3g} s = sqrt(m / max(kn, 2.5 kt)); allowed 0 < timestep <= {dt_c:.3g} s")
-        if v["scene"] in ("compress", "bulge") and load.stroke <= 0:
+        if v["scene"] in ("compress", "bulge", "elbow") and load.stroke <= 0:
             raise ValueError(f"load.stroke = 0: the {v['scene']} scene needs a stroke > 0")
-        if load.stroke >= 0.5 * tube.straight_length:
+        if v["scene"] == "elbow":
+            if load.stroke >= tube.straight_length:
+                raise ValueError(f"load.stroke = {load.stroke * 1e3:g} mm: must be less than the straight_length "
+                                 f"({tube.straight_length * 1e3:g} mm): the punch stays in the die's entry")
+        elif load.stroke >= 0.5 * tube.straight_length:
             raise ValueError(f"load.stroke = {load.stroke * 1e3:g} mm: must be less than half the "
                              f"straight_length ({tube.straight_length * 500:g} mm)")
         if v["accelerator"].mode == "eq3.1" and not p.frictional:
             raise ValueError("accelerator.mode = \"eq3.1\": tangential springs and rotations need friction > 0; "
                              "a frictionless case uses \"eq3.2\"")
-        if tube.bend_angle > 0:
+        if v["scene"] == "elbow" and (tube.bend_angle <= 0 or tube.bend_radius <= 0):
+            raise ValueError("tube.bend_angle and tube.bend_radius: the elbow scene needs a bend "
+                             "(bend_angle in (0, 180 deg], bend_radius > outer_diameter / 2)")
+        if v["scene"] != "elbow" and tube.bend_angle > 0:
             raise ValueError(f"tube.bend_angle > 0: the {v['scene']} scene needs a straight tube (bend_angle = 0)")
         return v
 

@@ -32,6 +32,8 @@ def _parser() -> argparse.ArgumentParser:
                                    "and a JSON table beside it.")
     c.add_argument("runs", type=Path, nargs="+", help="run folders (with summary.json and history.h5)")
     c.add_argument("--out", type=Path, default=Path("runs/compare.png"), help="PNG file (default runs/compare.png)")
+    c.add_argument("--table", type=Path, default=None,
+                   help="also a JSON table by accelerator mode: wall_time_s, forming_force_N (e.g. table.json)")
     d = sub.add_parser("dem-script", help="run a plain LIGGGHTS input deck through the binding",
                        description="Run an ordinary LIGGGHTS input file in-process through libliggghts, "
                                    "with the same screen and log output as the liggghts binary.")
@@ -107,7 +109,7 @@ def main(argv=None) -> int:
     if a.cmd == "compare":
         from orchestrator.compare import CompareError, compare
         try:
-            rows = compare(a.runs, a.out)
+            rows = compare(a.runs, a.out, a.table)
         except CompareError as e:
             _report(f"compare: {e}")
             return EXIT_BAD_INPUT

@@ -28,7 +28,9 @@ def load_run(folder: Path) -> dict:
     h = read_history(history)
     if "stroke" not in h or "elapsed_s" not in h:
         raise CompareError(f"{folder}: its history has no increments with strokes and times to compare")
-    return {"folder": str(folder), "label": f"{folder.name} ({s.get('accelerator', '?')})", "summary": s,
+    mode = s.get("accelerator", "?")
+    label = folder.name if folder.name == mode else f"{folder.name} ({mode})"
+    return {"folder": str(folder), "label": label, "summary": s,
             "history": h}
 
 
@@ -41,7 +43,7 @@ def table(runs: list[dict]) -> list[dict]:
              "increments": int(len(r["history"]["stroke"]))} for r in runs]
 
 
-def compare(folders: list[Path], png: Path) -> list[dict]:
+def compare(folders: list[Path], png: Path, table_path: Path | None = None) -> list[dict]:
     from orchestrator.plots import plot_compare
 
     runs = [load_run(f) for f in folders]
@@ -52,6 +54,11 @@ def compare(folders: list[Path], png: Path) -> list[dict]:
     png.parent.mkdir(parents=True, exist_ok=True)
     plot_compare(runs, png)
     write_json(png.with_suffix(".json"), {"runs": rows})
+    if table_path is not None:
+        write_json(table_path, {r["accelerator"]: {"wall_time_s": r["wall_time_s"],
+                                                   "wall_time_min": r["wall_time_s"] / 60,
+                                                   "forming_force_N": r["final_piston_force_N"],
+                                                   "run": r["run"]} for r in rows})
     return rows
 
 

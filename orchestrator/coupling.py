@@ -24,31 +24,43 @@ import time
 import numpy as np
 from dolfinx import io
 
-from adapters.transfer import MM, wall_loads, wall_mesh
+from pathlib import Path
+
+from adapters.transfer import MM, ring_layout, section_frames, transport, wall_loads, wall_mesh
+from fem.die import Die
 from fem.material import Steel, choose_model
 from fem.tube import Tube, TubeSetup
 from meshes.blank import Blank
-from meshes.tube import TriMesh
+from meshes.tube import Centreline, TriMesh, disc
 from orchestrator.scenes import DemScene, SceneError, model_block
 
 PA_PER_MPA = 1e6
+PRECOMPRESS_STEPS = 20
 
 
-class BulgeScene(DemScene):
-    """The ``bulge`` case: an elastic dolfinx tube, the filler compressed by the piston."""
+class CoupledScene(DemScene):
+    """The dolfinx tube beside LIGGGHTS' filler: what the bulge and elbow scenes share."""
+
+    def tube_setup(self) -> TubeSetup:
+        """The FEM tube of this scene (mm, N, MPa)."""
+        raise NotImplementedError
+
+    def blank(self) -> Blank:
+        f, tube = self.case.fem, self.case.tube
+        along = f.along or max(1, round(tube.straight_length / (math.pi * tube.outer_diameter / f.around)))
+        return Blank(tube.outer_diameter / 2 / MM, tube.wall_thickness / MM, tube.straight_length / MM,
+                     around=f.around, along=along)
+
+    def steel(self) -> Steel:
+        f = self.case.fem
+        return Steel(young=f.young_modulus / PA_PER_MPA, poisson=f.poisson_ratio,
+                     yield_stress=None if f.yield_stress is None else f.yield_stress / PA_PER_MPA,
+                     strength=f.swift_strength / PA_PER_MPA, exponent=f.swift_exponent)
 
     def open(self, piston_at: float | None = None):
         if self.comm.size > 1:
-            raise SceneError("the coupled bulge scene runs on one MPI rank for now (mpirun -np 1)")
-        case, f = self.case, self.case.fem
-        tube = case.tube
-        along = f.along or max(1, round(tube.straight_length / (math.pi * tube.outer_diameter / f.around)))
-        blank = Blank(tube.outer_diameter / 2 / MM, tube.wall_thickness / MM, tube.straight_length / MM,
-                      around=f.around, along=along)
-        steel = Steel(young=f.young_modulus / PA_PER_MPA, poisson=f.poisson_ratio,
-                      yield_stress=None if f.yield_stress is None else f.yield_stress / PA_PER_MPA,
-                      strength=f.swift_strength / PA_PER_MPA, exponent=f.swift_exponent)
-        self.tube = Tube(TubeSetup(blank, steel, choose_model(steel, large_rotations=False)))
+            raise SceneError(f"the coupled {self.case.scene} scene runs on one MPI rank for now (mpirun -np 1)")
+        self.tube = Tube(self.tube_setup())
         self.out.mkdir(parents=True, exist_ok=True)
         self.xdmf = io.XDMFFile(self.comm, self.out / "tube.xdmf", "w")
         self.xdmf.write_mesh(self.tube.mesh)
@@ -60,6 +72,59 @@ class BulgeScene(DemScene):
         """The tube's deformed inner wall, from the FEM (m)."""
         wall = self.tube.wall
         return wall_mesh(wall.points(self.tube.solid.u), wall.triangles)
+
+    def load_tube(self, walls):
+        """The wall contact forces of a DEM state onto the FEM wall's nodes (dead loads)."""
+        wall = self.tube.wall
+        tri, bary, force = wall_loads(walls, self.dem.wall_index("tube"), wall.points(self.tube.solid.u),
+                                      wall.triangles)
+        self.tube.set_wall_forces(tri, bary, force)
+        on = walls.mesh == self.dem.wall_index("tube")
+        self.loads, self.barycentric = (walls.point[on], force), bary   # what the FEM got (hoop_check, tests)
+        return force
+
+    def record_tube(self, k: int, fem: dict):
+        self.tube.write_fields(self.xdmf, float(k))
+        self.say(f"  FEM: {fem['newton_iterations']} Newton iterations, {fem['time_s']:.2f} s, "
+                 f"wall force {np.linalg.norm(fem['forces'].sum(axis=0)):.4g} N resultant")
+        if self.root:
+            self.history.append({"increment": k, "fem_newton_iterations": fem["newton_iterations"],
+                                 "fem_time_s": fem["time_s"]}, group="fem")
+
+    def finalise_tube(self, title: str) -> Path:
+        """Close the tube's XDMF; plot the mapped nodal wall pressure of the last
+        increment into plots/wall_pressure.png. Returns the plots folder."""
+        from orchestrator.plots import plot_wall_pressure
+
+        self.xdmf.close()
+        plots = self.out / "plots"
+        if self.root:
+            plots.mkdir(exist_ok=True)
+            wall = self.tube.wall
+            f = self.tube.solid.point_forces.reshape(-1, 3)[wall.nodes]
+            plot_wall_pressure(wall.points() * MM, f, wall.node_areas() * MM ** 2, plots / "wall_pressure.png", title)
+        return plots
+
+    def summary(self, status: str = "ok", reason: str | None = None) -> dict:
+        out = super().summary(status, reason)
+        tube = getattr(self, "tube", None)
+        if tube is None:
+            return out
+        out["model"] = {**model_block(self.case), **tube.modelled,
+                        "plasticity": "none" if self.case.fem.yield_stress is None else tube.setup.model,
+                        "coupling": "staggered, one pass per increment (no sub-iterations)"}
+        out["fem_dofs"] = tube.solid.V.dofmap.index_map.size_global * 3
+        out["fem_time_s"] = self.fem_time
+        out["fem_newton_iterations"] = self.fem_iterations
+        return out
+
+
+class BulgeScene(CoupledScene):
+    """The ``bulge`` case: an elastic dolfinx tube, the filler compressed by the piston."""
+
+    def tube_setup(self) -> TubeSetup:
+        steel = self.steel()
+        return TubeSetup(self.blank(), steel, choose_model(steel, large_rotations=False))
 
     # --- increments ------------------------------------------------------------------
 
@@ -83,12 +148,7 @@ class BulgeScene(DemScene):
     def solve_tube(self, walls) -> dict:
         """The tube under the wall forces of the relaxed filler."""
         t = time.perf_counter()
-        wall = self.tube.wall
-        tri, bary, force = wall_loads(walls, self.dem.wall_index("tube"), wall.points(self.tube.solid.u),
-                                      wall.triangles)
-        self.tube.set_wall_forces(tri, bary, force)
-        on = walls.mesh == self.dem.wall_index("tube")
-        self.loads, self.barycentric = (walls.point[on], force), bary   # what the FEM got (hoop_check, tests)
+        force = self.load_tube(walls)
         report = self.tube.solid.newton()
         if not report.converged:
             raise SceneError(f"FEM: Newton did not converge (residual {report.residual:.3g} N after "
@@ -120,45 +180,337 @@ class BulgeScene(DemScene):
         return {"band_m": [lo, hi], "wall_pressure_Pa": pressure, "radial_displacement_m": ur,
                 "hoop_relation_m": expected, "relative_error": ur / expected - 1}
 
-    def record_tube(self, k: int, fem: dict):
-        self.tube.write_fields(self.xdmf, float(k))
-        self.say(f"  FEM: {fem['newton_iterations']} Newton iterations, {fem['time_s']:.2f} s, "
-                 f"wall force {np.linalg.norm(fem['forces'].sum(axis=0)):.4g} N resultant")
-        if self.root:
-            self.history.append({"increment": k, "fem_newton_iterations": fem["newton_iterations"],
-                                 "fem_time_s": fem["time_s"]}, group="fem")
-
     # --- finalise --------------------------------------------------------------------
 
     def finalise(self):
         """Plots under plots/ (forces and wall pressure profile, the mapped nodal wall
         pressure), the tube's XDMF closed, then the DEM scene's summary."""
-        from orchestrator.plots import plot_compress, plot_wall_pressure
+        from orchestrator.plots import plot_compress
 
-        self.xdmf.close()
-        plots = self.out / "plots"
+        plots = self.finalise_tube("Wall pressure on the FEM nodes, last increment (no smoothing)")
         if self.root:
-            plots.mkdir(exist_ok=True)
             plot_compress(self.out / "history.h5", plots / "forces.png")
-            wall = self.tube.wall
-            f = self.tube.solid.point_forces.reshape(-1, 3)[wall.nodes]
-            plot_wall_pressure(wall.points() * MM, f, wall.node_areas() * MM ** 2, plots / "wall_pressure.png",
-                               "Wall pressure on the FEM nodes, last increment (no smoothing)")
         return super().finalise()
 
     def summary(self, status: str = "ok", reason: str | None = None) -> dict:
         out = super().summary(status, reason)
-        tube = getattr(self, "tube", None)
-        if tube is None:
+        if "fem_dofs" not in out:
             return out
-        out["model"] = {**model_block(self.case), **tube.modelled,
-                        "walls": "tube: the dolfinx tube's deformed inner wall (STL swapped every increment); "
-                                 "bottom cap and piston rigid",
-                        "plasticity": "none" if self.case.fem.yield_stress is None else tube.setup.model,
-                        "coupling": "staggered, one pass per increment (no sub-iterations)"}
-        out["fem_dofs"] = tube.solid.V.dofmap.index_map.size_global * 3
-        out["fem_time_s"] = self.fem_time
-        out["fem_newton_iterations"] = self.fem_iterations
+        out["model"]["walls"] = ("tube: the dolfinx tube's deformed inner wall (STL swapped every increment); "
+                                 "bottom cap and piston rigid")
         if status == "ok" and self.increments_done:
             out["hoop_check"] = self.hoop_check()
+        return out
+
+
+class ElbowScene(CoupledScene):
+    """The ``elbow`` case: push-bending. The blank lies in the die's entry straight, its
+    front end at the start of the bend; the punch pushes its rear end along +x by the
+    stroke. The filler is closed in by two rigid plugs: the punch face at the rear end
+    and a plug fixed to the front end (its filler force goes to the front face's nodes
+    as a rigid plug's would: same resultant and moment, :func:`adapters.transfer.plug_loads`).
+
+    One increment, in the issue's order: the FEM with the filler forces of the previous
+    DEM state → the balls carried with the tube's sections while LIGGGHTS' walls follow
+    the new FEM wall in steps of at most load.follow_fraction ball diameters → LIGGGHTS
+    relaxes (with the accelerator if asked) → the filler forces for the next increment.
+    Forming force = the FEM punch force on the tube + the filler's force on the punch face.
+    """
+
+    def tube_setup(self) -> TubeSetup:
+        case, tube, die = self.case, self.case.tube, self.case.die
+        self.line = Centreline(tube.straight_length / MM, tube.bend_radius / MM, tube.bend_angle,
+                               die.exit_length / MM)
+        steel = self.steel()
+        per_mm3 = MM ** 3    # (N/m³) → (N/mm³)
+        return TubeSetup(self.blank(), steel, choose_model(steel, large_rotations=True),
+                         die=Die(self.line, radius=(tube.outer_diameter / 2 + die.clearance) / MM,
+                                 friction=die.friction, penalty=die.penalty * per_mm3),
+                         foundation=case.fem.filler_stiffness * per_mm3, front_plug=die.leading_plug / MM)
+
+    def open(self, piston_at: float | None = None):
+        self.line = None
+        self.plugs = None
+        self.plug_offset = 0.0     # m: the punch face this far into the tube from its rear end
+        super().open(piston_at)
+
+    def domain(self) -> tuple[float, ...]:
+        """LIGGGHTS' box: around the die's bore from the blank's rear end to where the
+        front end is at full stroke (m)."""
+        tube, p = self.case.tube, self.case.particles
+        axis = self.line.at(np.linspace(0.0, tube.straight_length + self.case.load.stroke, 400) / MM) * MM
+        margin = tube.outer_diameter / 2 + 2 * p.diameter
+        lo, hi = axis.min(axis=0) - margin, axis.max(axis=0) + margin
+        return lo[0], hi[0], lo[1], hi[1], lo[2], hi[2]
+
+    # --- the tube's sections and the plugs ------------------------------------------
+
+    def wall_points(self) -> np.ndarray:
+        """The FEM inner wall's nodes now (mm)."""
+        return self.tube.wall.points(self.tube.solid.u)
+
+    def frames(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Section centres (m) and frames of the wall nodes ``points`` (mm)."""
+        if not hasattr(self, "rings"):
+            reference = self.tube.wall.points()
+            self.rings = ring_layout(reference)
+            first = reference[self.rings[0]]
+            self.ring_angle = np.arctan2(first[:, 2], first[:, 1])
+        c, R = section_frames(points[self.rings], self.ring_angle)
+        return c * MM, R
+
+    def write_walls(self, piston_at: float | None = None, points: np.ndarray | None = None) -> dict[str, Path]:
+        """The FEM inner wall (``points`` in mm, default now) and the two plugs: discs
+        at the end rings' centres, across their sections."""
+        points = self.wall_points() if points is None else points
+        if self.plugs is None:
+            n, ri = self.case.tube.wall_segments, self.case.tube.bore_radius
+            self.plugs = disc(ri, [0, 0, 0], [1, 0, 0], n), disc(ri, [0, 0, 0], [-1, 0, 0], n)
+        c, R = self.frames(points)
+        meshes = {"tube": wall_mesh(points, self.tube.wall.triangles),
+                  "punch": TriMesh(c[0] + self.plug_offset * R[0][:, 0] + self.plugs[0].points @ R[0].T,
+                                   self.plugs[0].triangles),
+                  "front": TriMesh(c[-1] + self.plugs[1].points @ R[-1].T, self.plugs[1].triangles)}
+        return self.write_meshes(meshes)
+
+    # --- lifecycle --------------------------------------------------------------------
+
+    def initialise(self):
+        super().initialise()
+        self.precompress()
+        self.walls = self.measure()["walls"]
+        self.say(f"elbow: {self.dem.lmp.natoms} balls, FEM {self.tube.solid.V.dofmap.index_map.size_global * 3} "
+                 f"dofs, filler weight {self.filler_weight():.3g} N (gravity "
+                 f"{'on' if self.case.dem.gravity > 0 else 'off'})")
+
+    def precompress(self):
+        """Push the punch face into the tube until the filler's axial stress on it is
+        load.filler_pressure (±5 %), as the filler is pressed before bending. Steps on
+        the measured stiffness of the column, each at most load.follow_fraction ball
+        diameters per wall update, then a settle."""
+        load, p = self.case.load, self.case.particles
+        target = load.filler_pressure * math.pi * self.case.tube.bore_radius ** 2
+        if target <= 0:
+            return
+        force, stiffness = self.punch_push(self.measure()["walls"]), None
+        for _ in range(PRECOMPRESS_STEPS):
+            if abs(force - target) <= 0.05 * target:
+                break
+            step = 0.5 * p.diameter if stiffness is None else (target - force) / stiffness
+            step = float(np.clip(step, -0.5 * p.diameter, 0.5 * p.diameter))
+            moves = max(1, math.ceil(abs(step) / (load.follow_fraction * p.diameter)))
+            for _ in range(moves):
+                self.plug_offset += step / moves
+                self.dem.set_walls(self.write_walls())
+                self.dem.run(load.follow_steps)
+            new = self.punch_push(self.settle("precompress")["walls"])
+            if new > force and force > 0:
+                stiffness = (new - force) / step
+            force = new
+            self.say(f"precompress: punch face {self.plug_offset * 1e3:.3f} mm into the tube, filler force "
+                     f"{force:.4g} N (target {target:.4g} N)")
+        self.precompression = {"offset_m": self.plug_offset, "force_N": force, "target_N": target}
+
+    def punch_push(self, walls) -> float:
+        """The punch face's force on the filler along the punch axis (N)."""
+        return -self.dem.wall_force("punch", walls)[0]
+
+    def filler_weight(self) -> float:
+        p = self.case.particles
+        return self.dem.lmp.natoms * p.mass * 9.81
+
+    def solve_increments(self):
+        from tqdm import tqdm
+
+        load = self.case.load
+        step = load.stroke / load.increments
+        bar = tqdm(range(1, load.increments + 1), desc="elbow", unit="increment", disable=not self.root)
+        for k in bar:
+            row = self.solve_increment(k, step)
+            self.increments_done = k
+            bar.set_postfix_str(f"stroke {row['stroke'] * 1e3:.1f} mm, forming force {row['piston_force']:.4g} N")
+
+    def solve_increment(self, k: int, step: float) -> dict:
+        load = self.case.load
+        before = self.wall_points()
+        fem = self.solve_tube(k * step)
+        self.follow_tube(before, self.wall_points())
+        state = self.settle(f"increment {k}/{load.increments}", min_time=load.relax_time,
+                            max_time=max(load.relax_time, self.case.dem.max_settle_time))
+        self.walls = state["walls"]
+        self.record_tube(k, fem)
+        return self.record_elbow(k, k * step, state, fem)
+
+    def solve_tube(self, stroke: float) -> dict:
+        """The FEM increment to ``stroke`` (m) under the last DEM state's filler forces."""
+        t = time.perf_counter()
+        force = self.load_tube(self.walls)
+        self.load_front_plug(self.walls)
+        inc = self.tube.advance(stroke / MM)
+        if not inc.converged:
+            raise SceneError(f"FEM: the increment to stroke {stroke * 1e3:.3f} mm did not converge "
+                             f"({inc.cutbacks} cutbacks, stopped at {inc.stroke:.3f} mm)")
+        dt = time.perf_counter() - t
+        self.fem_time += dt
+        self.fem_iterations += inc.newton_iterations
+        return {"forces": force, "newton_iterations": inc.newton_iterations, "cutbacks": inc.cutbacks,
+                "time_s": dt}
+
+    def load_front_plug(self, walls):
+        """The filler's force on the front plug onto the front face's nodes (rigid plug)."""
+        on = walls.mesh == self.dem.wall_index("front")
+        c, _ = self.frames(self.wall_points())
+        force = -walls.force[on]
+        moment = np.cross((walls.point[on] - c[-1]) / MM, force).sum(axis=0)
+        self.tube.add_front_forces(c[-1] / MM, force.sum(axis=0), moment)
+
+    def follow_tube(self, before: np.ndarray, after: np.ndarray):
+        """Carry the balls with the tube's sections from wall nodes ``before`` to ``after``
+        (mm), in steps of at most load.follow_fraction ball diameters, LIGGGHTS' walls
+        moved with them and load.follow_steps time steps after each."""
+        load, d = self.case.load, self.case.particles.diameter
+        x = self.dem.positions()
+        move = np.linalg.norm(transport(x, self.frames(before), self.frames(after)) - x, axis=1).max()
+        steps = max(1, math.ceil(move / (load.follow_fraction * d)))
+        frames = self.frames(before)
+        for j in range(1, steps + 1):
+            points = before + (after - before) * (j / steps)
+            new = self.frames(points)
+            self.dem.set_positions(transport(self.dem.positions(), frames, new))
+            self.dem.set_velocities(np.zeros_like(x))
+            self.dem.set_walls(self.write_walls(points=points))
+            self.dem.run(load.follow_steps)
+            frames = new
+        self.follow_updates = getattr(self, "follow_updates", 0) + steps
+
+    # --- results ------------------------------------------------------------------------
+
+    def shape(self) -> dict:
+        """Per ring of the inner wall (reference position along the blank, mm): ovality,
+        max − min over the ring's diameters (node to opposite node) of D / D_reference
+        (so the polygonal mesh reads 0 when round); the wall thickness ratio t / t0 (min,
+        max); the inner-arc line's distance from the die centreline (mm; r_i when the
+        wall is undisturbed). Wrinkling indicator: the largest second difference of that
+        distance over the rings in the bend (mm)."""
+        points, reference = self.wall_points(), self.tube.wall.points()
+        half = self.rings.shape[1] // 2
+
+        def diameters(p):
+            rings = p[self.rings]
+            return np.linalg.norm(rings[:, :half] - rings[:, half:], axis=2)
+        relative = diameters(points) / diameters(reference)
+        pairs, thickness = self.tube.wall_thickness()
+        ratio = thickness / self.tube.setup.blank.thickness
+        node_ring = np.full(len(self.tube.X), -1)
+        node_ring[self.tube.wall.nodes[self.rings]] = np.arange(len(self.rings))[:, None]
+        ring_of_pair = node_ring[pairs[:, 0]]
+        t_min = np.array([ratio[ring_of_pair == r].min() for r in range(len(self.rings))])
+        t_max = np.array([ratio[ring_of_pair == r].max() for r in range(len(self.rings))])
+        inner = points[self.rings[:, np.argmin(np.abs(self.ring_angle))]]   # angle 0: +y, the bend's inside
+        distance = self.tube.setup.die.distance_numpy(inner)
+        in_bend = (inner[:, 0] > self.line.straight_length)[1:-1]
+        second = np.abs(distance[1:-1] - 0.5 * (distance[:-2] + distance[2:]))
+        return {"position_mm": reference[self.rings[:, 0], 0],
+                "ovality": relative.max(axis=1) - relative.min(axis=1),
+                "thickness_min": t_min, "thickness_max": t_max, "inner_arc_distance_mm": distance,
+                "wrinkle_mm": float(second[in_bend].max()) if in_bend.any() else 0.0}
+
+    def bend_angle(self) -> float:
+        """Rotation of the front ring's tangent from the entry axis (deg)."""
+        _, R = self.frames(self.wall_points())
+        return math.degrees(math.acos(np.clip(R[-1][0, 0], -1.0, 1.0)))
+
+    def record_elbow(self, k: int, stroke: float, state: dict, fem: dict) -> dict:
+        walls = state["walls"]
+        filler_push = self.punch_push(walls)
+        tube_punch = self.tube.forming_force()
+        forming = tube_punch + filler_push
+        shape = self.shape()
+        die = self.tube.die_reaction()
+        foundation = self.tube.foundation_force()
+        on = walls.mesh == self.dem.wall_index("tube")
+        row = {"stroke": stroke, "piston_force": forming, "tube_punch_force": tube_punch,
+               "filler_punch_force": filler_push, "die_reaction": die,
+               "leading_plug_force": self.tube.plug_reaction(),
+               "foundation_force": np.linalg.norm(foundation),
+               "wall_force": np.linalg.norm(walls.force[on].sum(axis=0)),
+               "bend_angle_deg": self.bend_angle(), "max_ovality": shape["ovality"].max(),
+               "min_thickness_ratio": shape["thickness_min"].min(),
+               "max_thickness_ratio": shape["thickness_max"].max(), "wrinkle_mm": shape["wrinkle_mm"],
+               "ovality": shape["ovality"], "thickness_min": shape["thickness_min"],
+               "thickness_max": shape["thickness_max"], "inner_arc_distance_mm": shape["inner_arc_distance_mm"],
+               "unbalanced_ratio": state["ratio"], "pair_contacts": len(state["pairs"]),
+               "wall_contacts": len(walls), "converged": state["converged"],
+               "fem_newton_iterations": fem["newton_iterations"], "fem_cutbacks": fem["cutbacks"],
+               "max_die_penetration_mm": self.tube.max_penetration(),
+               "elapsed_s": time.perf_counter() - self.t0, "dem_time_s": self.dem.run_time,
+               "fem_time_s": self.fem_time}
+        self.say(f"  stroke {stroke * 1e3:.2f} mm, bend {row['bend_angle_deg']:.1f} deg: forming force "
+                 f"{forming:.4g} N (tube {tube_punch:.4g} N + filler {row['filler_punch_force']:.4g} N), "
+                 f"ovality {row['max_ovality']:.3g}, t/t0 {row['min_thickness_ratio']:.3f}–"
+                 f"{row['max_thickness_ratio']:.3f}, ratio {state['ratio']:.2e}")
+        if self.root:
+            self.history.append(row, position_mm=shape["position_mm"])
+        if k in self.snapshot_increments():
+            self.write_particles(k, state)
+        return row
+
+    def snapshot_increments(self) -> set[int]:
+        n = self.case.load.increments
+        every = self.case.output.snapshot_every or n
+        return {k for k in range(1, n + 1) if k % every == 0} | {n}
+
+    def write_particles(self, k: int, state: dict):
+        """Balls and the pair contact-force network as VTK (ParaView)."""
+        from orchestrator.vtk import write_network, write_particles
+
+        if not self.root:
+            return
+        folder = self.out / "particles"
+        folder.mkdir(exist_ok=True)
+        write_particles(folder / f"balls_{k:04d}.vtk", self.dem.positions(), self.dem.radii(),
+                        self.dem.net_forces())
+        pairs = state["pairs"]
+        write_network(folder / f"network_{k:04d}.vtk", pairs.xi, pairs.xj, pairs.force)
+
+    # --- finalise ----------------------------------------------------------------------
+
+    def finalise(self):
+        from orchestrator.plots import plot_elbow
+
+        plots = self.finalise_tube("Filler pressure on the FEM nodes (reference positions), last increment, "
+                                   "no smoothing")
+        if self.root:
+            plot_elbow(self.out / "history.h5", plots)
+        return super().finalise()
+
+    def summary(self, status: str = "ok", reason: str | None = None) -> dict:
+        out = super().summary(status, reason)
+        if "fem_dofs" not in out:
+            return out
+        case = self.case
+        out["model"]["walls"] = ("tube: the dolfinx tube's deformed inner wall (STL swapped at every wall "
+                                 "update); punch face and front plug rigid, across the end sections")
+        out["model"]["gravity_test"] = (f"filler weight {self.filler_weight():.3g} N; gravity "
+                                        f"{'on' if case.dem.gravity > 0 else 'off'} as the case sets it")
+        out["model"]["filler_stiffness_predictor"] = (
+            "none" if case.fem.filler_stiffness == 0 else
+            f"{case.fem.filler_stiffness:g} N/m^3 Winkler foundation on the increment's normal wall motion "
+            "(fem.tube.Tube._foundation); its force is in history foundation_force")
+        out["model"]["half_model"] = "no (full tube and full filler)"
+        out["wall_updates"] = getattr(self, "follow_updates", 0)
+        out["precompression"] = getattr(self, "precompression", None)
+        if self.increments_done and self.root:
+            from orchestrator.output import read_history
+
+            h = read_history(self.out / "history.h5")
+            out.update(stroke_mm=float(h["stroke"][-1] * 1e3), bend_angle_deg=float(h["bend_angle_deg"][-1]),
+                       forming_force_N=float(h["piston_force"][-1]),
+                       max_ovality=float(h["max_ovality"][-1]),
+                       thickness_ratio_range=[float(h["min_thickness_ratio"][-1]),
+                                              float(h["max_thickness_ratio"][-1])],
+                       wrinkle_mm=float(h["wrinkle_mm"][-1]))
+        acc = out.get("accelerator_stages") or {}
+        out["accel_time_s"] = acc.get("solve_time_s", 0.0)
+        out["status"] = "completed" if status == "ok" else status
         return out

@@ -92,10 +92,13 @@ def plot_wall_pressure(x: np.ndarray, force: np.ndarray, area: np.ndarray, png: 
 
 
 def plot_compare(runs: list[dict], png: Path):
-    """Runs of one case side by side (see orchestrator.compare)."""
+    """Runs of one case side by side (see orchestrator.compare); for the elbow also the
+    final shape: ovality along the blank and its difference from the first run."""
     from orchestrator.compare import increment_times
 
-    fig, ((a, b), (c, d)) = plt.subplots(2, 2, figsize=(11, 8))
+    shapes = all("ovality" in r["history"] for r in runs)
+    fig, axes = plt.subplots(2, 3 if shapes else 2, figsize=(16 if shapes else 11, 8))
+    a, b, c, d = axes[0, 0], axes[0, 1], axes[1, 0], axes[1, 1]
     width = 0.8 / len(runs)
     for k, r in enumerate(runs):
         h = r["history"]
@@ -109,9 +112,64 @@ def plot_compare(runs: list[dict], png: Path):
     b.set(xlabel="increment", ylabel="wall time (s)", title="Wall time per increment")
     c.set(xlabel="increment", ylabel="wall time (s)", title="Cumulative wall time")
     d.set(xlabel="increment", ylabel="unbalanced ratio", title="Unbalanced ratio at the end of each increment")
-    for ax in (a, b, c, d):
+    used = [a, b, c, d]
+    if shapes:
+        e, f = axes[0, 2], axes[1, 2]
+        first = runs[0]["history"]
+        for r in runs:
+            h = r["history"]
+            e.plot(h["position_mm"], h["ovality"][-1] * 100, ".-", label=r["label"])
+            if len(h["ovality"]) == len(first["ovality"]):
+                f.plot(h["position_mm"], (h["ovality"][-1] - first["ovality"][-1]) * 100, ".-", label=r["label"])
+        e.set(xlabel="position along the blank (mm, reference)", ylabel="ovality (%)", title="Final ovality")
+        f.set(xlabel="position along the blank (mm, reference)", ylabel="ovality − first run's (% points)",
+              title="Final shape difference")
+        used += [e, f]
+    for ax in used:
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
     fig.tight_layout()
     fig.savefig(png, dpi=110)
+    plt.close(fig)
+
+
+def plot_elbow(history: Path, plots: Path):
+    """The elbow's outputs: forming force and bend against stroke (forming.png), and the
+    last increment's shape along the blank: ovality, wall thickness, inner-arc line (shape.png)."""
+    h = read_history(history)
+    stroke = h["stroke"] * 1e3
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.2))
+    a.plot(stroke, h["piston_force"], "o-", label="forming force (punch)")
+    a.plot(stroke, h["tube_punch_force"], "s--", label="on the tube's end")
+    a.plot(stroke, h["filler_punch_force"], "^--", label="on the filler")
+    a.set(xlabel="stroke (mm)", ylabel="force along the punch axis (N)", title="Forming force")
+    a.legend(fontsize=8)
+    b.plot(stroke, h["bend_angle_deg"], "o-")
+    b2 = b.twinx()
+    b2.plot(stroke, h["wrinkle_mm"] * 1e3, "s--", color="tab:red")
+    b.set(xlabel="stroke (mm)", ylabel="bend angle of the front end (deg)", title="Bend and wrinkling indicator")
+    b2.set_ylabel("inner-arc waviness: largest 2nd difference (µm)", color="tab:red")
+    for ax in (a, b):
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(plots / "forming.png", dpi=110)
+    plt.close(fig)
+
+    x = h["position_mm"]
+    fig, (a, b, c) = plt.subplots(1, 3, figsize=(15, 4.2))
+    a.plot(x, h["ovality"][-1] * 100, "o-")
+    a.set(xlabel="position along the blank from its rear end (mm, reference)",
+          ylabel="ovality (D_max − D_min) / D0 (%)", title=f"Ovality at stroke {stroke[-1]:.1f} mm")
+    b.plot(x, (h["thickness_min"][-1] - 1) * 100, "v-", label="thinnest on the ring")
+    b.plot(x, (h["thickness_max"][-1] - 1) * 100, "^-", label="thickest on the ring")
+    b.set(xlabel="position along the blank (mm, reference)", ylabel="wall thickness change (%)",
+          title="Wall thickness")
+    b.legend(fontsize=8)
+    c.plot(x, h["inner_arc_distance_mm"][-1], ".-")
+    c.set(xlabel="position along the blank (mm, reference)", ylabel="distance from the die centreline (mm)",
+          title="Inner-arc line (wrinkles show as waves)")
+    for ax in (a, b, c):
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(plots / "shape.png", dpi=110)
     plt.close(fig)

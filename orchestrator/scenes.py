@@ -101,13 +101,11 @@ class DemScene:
         if not p.frictional:
             kt = kn
         zeta = case.dem.damping
-        margin = 2 * p.diameter
-        ri = tube.bore_radius
+        xlo, xhi, ylo, yhi, zlo, zhi = self.domain()
         gamma, gamma_wall = 2 * zeta * math.sqrt(2 * kn / p.mass), 2 * zeta * math.sqrt(kn / p.mass)
         self.dem.run_template(
             "setup.in", processors="* * *",
-            xlo=-margin, xhi=tube.straight_length + margin, ylo=-ri - margin, yhi=ri + margin,
-            zlo=-ri - margin, zhi=ri + margin, skin=0.2 * p.diameter, kn=kn, kt=kt,
+            xlo=xlo, xhi=xhi, ylo=ylo, yhi=yhi, zlo=zlo, zhi=zhi, skin=0.2 * p.diameter, kn=kn, kt=kt,
             gamman=gamma, gamman_wall=gamma_wall,
             mu=p.friction, mu_wall=p.wall_friction, timestep=case.timestep, gravity=case.dem.gravity,
             thermo=case.dem.check_every)
@@ -117,6 +115,12 @@ class DemScene:
             self.start_accelerator(gamma, gamma_wall)
         self.dem.define_pair_computes()
         self.dem.set_walls(walls)
+
+    def domain(self) -> tuple[float, ...]:
+        """LIGGGHTS' box (xlo, xhi, ylo, yhi, zlo, zhi) in m: the straight tube and a margin."""
+        tube = self.case.tube
+        margin, ri = 2 * self.case.particles.diameter, tube.bore_radius
+        return -margin, tube.straight_length + margin, -ri - margin, ri + margin, -ri - margin, ri + margin
 
     def damping_commands(self, gamma: float, gamma_wall: float) -> str:
         """LIGGGHTS commands setting the contact damping coefficients (pair, wall) (1/s)."""
@@ -145,6 +149,10 @@ class DemScene:
         meshes = {"tube": self.bore_mesh(),
                   "bottom": disc(ri, [0, 0, 0], [1, 0, 0], n),
                   "piston": disc(ri, [piston_at, 0, 0], [-1, 0, 0], n)}
+        return self.write_meshes(meshes)
+
+    def write_meshes(self, meshes: dict[str, TriMesh]) -> dict[str, Path]:
+        """Each wall mesh as DIR/wall_<name>.stl (on rank 0); their paths."""
         paths = {k: self.out / f"wall_{k}.stl" for k in meshes}
         if self.root:
             for k, m in meshes.items():

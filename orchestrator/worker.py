@@ -17,6 +17,8 @@ def run_case(case_path: Path, out: Path) -> int:
     case = load_case(case_path)
     if case.scene == "bulge":
         from orchestrator.coupling import BulgeScene as Scene
+    elif case.scene == "elbow":
+        from orchestrator.coupling import ElbowScene as Scene
     else:
         Scene = DemScene
     scene = Scene(case, case_path, out)

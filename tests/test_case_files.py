@@ -64,6 +64,13 @@ BAD = {
     "fem elements around not in quarters": (edit("fem", "around", 30), "fem.around"),
     "fem poisson ratio 0.5": (edit("fem", "poisson_ratio", 0.5), "fem.poisson_ratio"),
     "fem young modulus with wrong unit": (edit("fem", "young_modulus", "200 GPa m"), "fem.young_modulus"),
+    "elbow without a bend": (edit(None, "scene", "elbow"), "tube.bend_angle"),
+    "elbow stroke past the blank": (lambda d: (d.update(scene="elbow"), d["tube"].update(bend_angle="90 deg", bend_radius="45 mm"),
+                                               d["load"].update(stroke="20 mm")), "load.stroke"),
+    "negative die clearance": (edit("die", "clearance", "-1 mm"), "die.clearance"),
+    "die penalty with wrong unit": (edit("die", "penalty", "1e13 N/m^2"), "die.penalty"),
+    "filler stiffness negative": (edit("fem", "filler_stiffness", "-1 N/m^3"), "fem.filler_stiffness"),
+    "follow fraction 0": (edit("load", "follow_fraction", 0.0), "load.follow_fraction"),
 }
 
 

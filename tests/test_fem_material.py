@@ -42,6 +42,18 @@ def test_finite_strain_j2_uniaxial_approaches_small_strain_at_small_strain():
     assert np.abs(large - small).max() < 0.01 * np.abs(small).max()
 
 
+@pytest.mark.parametrize("model", ["elastic", "finite_strain_j2"])
+def test_finite_strain_models_are_linear_elastic_at_small_strain(model):
+    """From the virgin state, a strain of 1e-6 gives Hooke's stress to 1e-5 (the
+    hyperelastic model once started with zero shear stiffness)."""
+    rng = np.random.default_rng(4)
+    eps = 1e-6 * rng.standard_normal((4, 3, 3))
+    eps = 0.5 * (eps + np.swapaxes(eps, 1, 2))
+    P, _ = update(STEEL, model, np.eye(3) + eps, State.initial(4, model))
+    hooke, _ = update(STEEL, "linear_elastic", np.eye(3) + eps, State.initial(4, "linear_elastic"))
+    np.testing.assert_allclose(P, hooke, rtol=0, atol=1e-5 * np.abs(hooke).max())
+
+
 @pytest.mark.parametrize("model", ["elastic", "small_strain_j2", "finite_strain_j2"])
 def test_complex_step_tangent_matches_finite_differences(model):
     rng = np.random.default_rng(0)

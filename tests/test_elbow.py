@@ -1,0 +1,96 @@
+"""The coupled elbow scene on a short blank (LIGGGHTS + dolfinx, two increments of
+2 mm into the bend): its outputs, the tube's force balance, the front plug's load and
+the balls kept in the bore. Units: SI, the FEM in mm."""
+from __future__ import annotations
+
+import tomllib
+
+import numpy as np
+import pytest
+
+from adapters.transfer import MM
+from orchestrator.case import parse_case
+
+ROOT = __import__("pathlib").Path(__file__).resolve().parent.parent
+
+
+def small_elbow() -> dict:
+    """cases/elbow.toml on a 40 mm blank (about 3,900 balls), elastic, 4 mm of stroke;
+    the filler pressed to 1 MPa first, the leading plug in the front end."""
+    data = tomllib.loads((ROOT / "cases" / "elbow.toml").read_text())
+    data["tube"]["straight_length"] = "40 mm"
+    data["load"].update(stroke="4 mm", increments=2)
+    data["fem"].update(along=12)
+    for key in ("yield_stress", "swift_strength", "swift_exponent"):
+        data["fem"].pop(key)
+    data["output"]["snapshot_every"] = 1
+    return data
+
+
+@pytest.fixture(scope="module")
+def elbow(tmp_path_factory):
+    from orchestrator.coupling import ElbowScene
+
+    out = tmp_path_factory.mktemp("elbow")
+    scene = ElbowScene(parse_case(small_elbow()), ROOT / "cases" / "elbow.toml", out)
+    scene.initialise()
+    scene.solve_increments()
+    front = scene.walls.mesh == scene.dem.wall_index("front")
+    plug = (scene.walls.point[front], -scene.walls.force[front])
+    balls = scene.dem.positions()
+    summary = scene.finalise()
+    return scene, summary, out, plug, balls
+
+
+def test_elbow_writes_what_a_forming_engineer_reads(elbow):
+    scene, summary, out, *_ = elbow
+    assert summary["status"] == "completed" and summary["increments_done"] == 2
+    assert summary["stroke_mm"] == pytest.approx(4.0)
+    assert 0 < summary["bend_angle_deg"] < 10
+    for key in ("forming_force_N", "fem_dofs", "fem_time_s", "accel_time_s", "max_ovality", "wrinkle_mm"):
+        assert np.isfinite(summary[key]), key
+    assert summary["model"]["material"] == "elastic" and summary["model"]["plasticity"] == "none"
+    assert summary["model"]["die"].startswith("rigid analytic")
+    assert summary["model"]["leading_plug"].startswith("15 mm")
+    pre = summary["precompression"]
+    assert abs(pre["force_N"] / pre["target_N"] - 1) <= 0.05 and pre["offset_m"] > 0
+    for f in ("plots/forming.png", "plots/shape.png", "plots/wall_pressure.png", "tube.xdmf", "tube.h5",
+              "history.h5", "particles/balls_0002.vtk", "particles/network_0002.vtk"):
+        assert (out / f).is_file(), f
+
+
+def test_the_tube_is_in_equilibrium_with_its_loads(elbow):
+    """Punch (virtual work) + die + leading plug + particle and front-plug forces + the stiffness predictor's
+    force sum to zero along the punch axis, to the Newton tolerance."""
+    scene, *_ = elbow
+    tube = scene.tube
+    terms = np.array([tube.forming_force(), tube.die_reaction()[0], tube.plug_reaction()[0],
+                      tube.solid.point_forces.reshape(-1, 3)[:, 0].sum(), tube.foundation_force()[0]])
+    assert np.abs(terms).max() > 10
+    assert abs(terms.sum()) < 1e-4 * np.abs(terms).max(), terms
+
+
+def test_the_front_plug_load_keeps_force_and_moment(elbow):
+    """The filler's force on the front plug, as nodal forces on the front face (added
+    to the wall forces): the face nodes carry its resultant and its moment."""
+    scene, _, _, (point, force), _ = elbow
+    tube = scene.tube
+    tube.solid.point_forces[:] = 0
+    centre = scene.frames(scene.wall_points())[0][-1] / MM
+    moment = np.cross(point / MM - centre, force).sum(axis=0)
+    tube.add_front_forces(centre, force.sum(axis=0), moment)
+    f = tube.solid.point_forces.reshape(-1, 3)
+    x = tube.X + tube.solid.u.x.array.reshape(-1, 3)
+    assert np.abs(force.sum(axis=0)).max() > 1
+    np.testing.assert_allclose(f.sum(axis=0), force.sum(axis=0), atol=1e-10 * np.abs(force).sum())
+    np.testing.assert_allclose(np.cross(x - centre, f).sum(axis=0), moment, atol=1e-9 * np.abs(moment).sum())
+
+
+def test_the_balls_stay_in_the_bore(elbow):
+    """After the sections carried the balls 4 mm down the die, every ball is inside the
+    deformed tube: its centre within r_i − (radius − overlap) of the die centreline."""
+    scene, *_, balls = elbow
+    d = scene.tube.setup.die.distance_numpy(balls / MM)
+    ri = scene.tube.setup.blank.inner_radius
+    radius = scene.case.particles.diameter / 2 / MM
+    assert d.max() < ri - 0.9 * radius
