@@ -108,10 +108,11 @@ class Tube:
 
     def _foundation(self, k: float):
         """Residual of the filler stiffness predictor: a Winkler foundation of k N/mm³ on the
-        inner wall, against the wall's normal displacement since the start of the
-        coupling increment (normal of the wall there). The particle forces of the last DEM
-        state stay dead loads; this term only stiffens the FEM step against the motion
-        the filler will resist, and the next DEM state replaces it."""
+        inner wall, against the wall's normal displacement away from the step's predicted
+        state (the last step's displacement rate extrapolated, see ``advance``; its wall
+        normal), so the sections' motion through the die is not resisted, only a change
+        of it. The particle forces of the last DEM state stay dead loads; this term only
+        stiffens the FEM step as the filler would, and the next DEM state replaces it."""
         s = self.solid
         F0 = ufl.Identity(3) + ufl.grad(self._increment_start)
         n = ufl.dot(ufl.inv(F0).T, ufl.FacetNormal(self.mesh))
@@ -161,7 +162,6 @@ class Tube:
         s = self.setup
         inc = Increment(self.stroke, False, 0, 0, 0, 0.0)
         step, cuts = stroke - self.stroke, 0
-        self._increment_start.x.array[:] = self.solid.u.x.array
         reached = stroke - 1e-12 * max(1.0, abs(stroke))
         while self.stroke < reached:
             target = min(stroke, self.stroke + step)
@@ -171,6 +171,7 @@ class Tube:
                     contact.begin_increment()
             start = self.solid.u.x.array.copy()
             self.solid.u.x.array[:] += self._rate * (target - self.stroke)
+            self._increment_start.x.array[:] = self.solid.u.x.array
             self.punch.x.array[:] = target
             report = self.solid.newton(rtol=s.newton_rtol, atol=s.newton_atol)
             inc.reports.append(report)

@@ -2,8 +2,9 @@
 
 For each size N a ``compress`` packing (cases/compress.toml, tube lengthened to hold N
 balls) is prepared once by LIGGGHTS alone: fill, settle, the piston pushed on (by
-COMPACT_STEP until it touches, then towards 1.2 PRE_FORCE on the measured column
-stiffness, PRE_STEP … 20 PRE_STEP) until it carries PRE_FORCE, then relaxed to PRE_RATIO.
+steps doubling from PRE_STEP up to COMPACT_STEP while it touches no ball, then towards
+1.2 PRE_FORCE on the measured column stiffness, PRE_STEP … 20 PRE_STEP, back out if it
+passes 2 PRE_FORCE) until it carries PRE_FORCE to 2 PRE_FORCE, then relaxed to PRE_RATIO.
 Its centres are cached in runs/bench-accel/state-N.npz. Every method then
 starts from them in a fresh LIGGGHTS: same centres, at rest, no contact history, the
 piston pushed further in by INCREMENT × the mean pair overlap. All methods of one N run
@@ -84,20 +85,23 @@ def prepare(n: int, out: Path, say, friction: float | None = None) -> dict:
     top = scene.dem.positions()[:, 0].max() + scene.case.particles.diameter / 2
     at = scene.case.tube.straight_length
     scene.move_piston(at - top)
-    at, force, stiffness = top, 0.0, None
-    while force < PRE_FORCE:
+    at, force, stiffness, step = top, 0.0, None, PRE_STEP / 2
+    while not PRE_FORCE <= force <= 2 * PRE_FORCE:
         touching = force > 1e-6 * PRE_FORCE
         if not touching:
             # Not touching yet: a tall column is still compacting under gravity, which
-            # settling would wait out; the piston compacts it from the top instead.
-            step = COMPACT_STEP
+            # settling would wait out; the piston compacts it from the top instead, in
+            # steps that double (a short column is compact already: a long first step
+            # rammed a 2k column to 24 times PRE_FORCE).
+            step = min(2 * step, COMPACT_STEP)
         elif stiffness is None or stiffness <= 0:
-            step = PRE_STEP
+            step = PRE_STEP if force < PRE_FORCE else -PRE_STEP
         else:
-            # On the column's measured stiffness to 1.2 PRE_FORCE, at most 20 PRE_STEP (a
-            # long column is soft: fixed steps would take a hundred settles; aiming at
-            # PRE_FORCE itself would approach it only asymptotically).
-            step = min(max((1.2 * PRE_FORCE - force) / stiffness, PRE_STEP), 20 * PRE_STEP)
+            # On the column's measured stiffness to 1.2 PRE_FORCE, PRE_STEP to 20 PRE_STEP
+            # either way (a long column is soft: fixed steps would take a hundred settles;
+            # aiming at PRE_FORCE itself would approach it only asymptotically).
+            aim = (1.2 * PRE_FORCE - force) / stiffness
+            step = math.copysign(min(max(abs(aim), PRE_STEP), 20 * PRE_STEP), aim)
         before = force
         scene.move_piston(step)
         at -= step

@@ -348,8 +348,11 @@ class ElbowScene(CoupledScene):
         self.load_front_plug(self.walls)
         inc = self.tube.advance(stroke / MM)
         if not inc.converged:
+            last = inc.reports[-1] if inc.reports else None
+            history = "" if last is None else \
+                f"; last attempt's residuals (N): {', '.join(f'{r:.3g}' for r in last.history)}"
             raise SceneError(f"FEM: the increment to stroke {stroke * 1e3:.3f} mm did not converge "
-                             f"({inc.cutbacks} cutbacks, stopped at {inc.stroke:.3f} mm)")
+                             f"({inc.cutbacks} cutbacks, stopped at {inc.stroke:.3f} mm){history}")
         dt = time.perf_counter() - t
         self.fem_time += dt
         self.fem_iterations += inc.newton_iterations
@@ -495,8 +498,8 @@ class ElbowScene(CoupledScene):
                                         f"{'on' if case.dem.gravity > 0 else 'off'} as the case sets it")
         out["model"]["filler_stiffness_predictor"] = (
             "none" if case.fem.filler_stiffness == 0 else
-            f"{case.fem.filler_stiffness:g} N/m^3 Winkler foundation on the increment's normal wall motion "
-            "(fem.tube.Tube._foundation); its force is in history foundation_force")
+            f"{case.fem.filler_stiffness:g} N/m^3 Winkler foundation against the wall's normal motion away from "
+            "the step's predicted state (fem.tube.Tube._foundation); its force is in history foundation_force")
         out["model"]["half_model"] = "no (full tube and full filler)"
         out["wall_updates"] = getattr(self, "follow_updates", 0)
         out["precompression"] = getattr(self, "precompression", None)

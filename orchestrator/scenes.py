@@ -270,7 +270,7 @@ class DemScene:
             lmp.commands("variable piston_vx equal 0\nvariable zero equal 0\n"
                          "fix piston all move/mesh mesh wall_piston linear/variable v_piston_vx v_zero v_zero")
             self.piston_fix = True
-        moves = max(1, round(distance / (case.load.piston_speed * case.timestep)))
+        moves = max(1, round(abs(distance) / (case.load.piston_speed * case.timestep)))
         lmp.command(f"variable piston_vx equal {-distance / (moves * case.timestep)!r}")
         self.dem.run(moves)
         lmp.command("variable piston_vx equal 0")
