@@ -206,10 +206,12 @@ def sweep(n: int, state: dict, budget: float, out: Path, say, friction) -> tuple
             f"reached {', '.join(f'{t:g} in {s:.1f} s' for t, s in reached.items()) or 'none'}")
 
     def score(r):
+        # The tightest tolerance reached, then the time to it to 0.1 s, then the final
+        # ratio (a tolerance met at the start is met within 0.1 s by every setting).
         for tol in sorted(TOLERANCES):
             if tol in r["time_to"]:
-                return (sorted(TOLERANCES).index(tol), r["time_to"][tol])
-        return (len(TOLERANCES), r["final_ratio"])
+                return (sorted(TOLERANCES).index(tol), round(r["time_to"][tol], 1), r["final_ratio"])
+        return (len(TOLERANCES), 0.0, r["final_ratio"])
     best = min(records, key=score)
     return best["damping"], best["viscous_damping"], records
 
