@@ -81,6 +81,22 @@ def _scatter(V, cells: np.ndarray, points: np.ndarray, forces: np.ndarray) -> np
     return f.ravel()
 
 
+def plug_loads(points: np.ndarray, centre: np.ndarray, force: np.ndarray, moment: np.ndarray) -> np.ndarray:
+    """Nodal forces (n, 3) on ``points`` (n, 3) of a face carrying a rigid plug: the
+    least-squares-smallest set with Σ f = ``force`` and Σ (p − centre) × f = ``moment``."""
+    r = points - centre
+    n = len(points)
+    A = np.zeros((6, 3 * n))
+    for d in range(3):
+        A[d, d::3] = 1.0
+    rx, ry, rz = r.T
+    A[3, 1::3], A[3, 2::3] = -rz, ry       # (r × f)_x = r_y f_z − r_z f_y
+    A[4, 0::3], A[4, 2::3] = rz, -rx
+    A[5, 0::3], A[5, 1::3] = -ry, rx
+    f, *_ = np.linalg.lstsq(A, np.r_[force, moment], rcond=None)
+    return f.reshape(n, 3)
+
+
 class InnerWall:
     """The tagged (inner) facets as triangles: each quadrilateral facet's 9 P2 nodes make
     a 3 × 3 grid, split into 8 triangles, with normals pointing out of the solid (into the

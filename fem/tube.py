@@ -20,7 +20,7 @@ from mpi4py import MPI
 from fem.die import Die, DieContact
 from fem.material import Steel
 from fem.solid import NewtonReport, Solid
-from fem.transfer import InnerWall, nodal_forces
+from fem.transfer import InnerWall, nodal_forces, plug_loads
 from meshes.blank import FRONT, INNER, OUTER, REAR, SYMMETRY, Blank, build
 
 
@@ -65,7 +65,7 @@ class Tube:
         if setup.front_plug > 0 and setup.die is not None:
             self.plug = self._leading_plug(setup.die, setup.front_plug)
         self.wall = InnerWall(self.solid.V, self.facets)
-        self._increment_start = fem.Function(self.solid.V)
+        self._predicted = fem.Function(self.solid.V)
         self._rate = np.zeros_like(self.solid.u.x.array)   # predictor: du/dstroke of the last sub-step
         if setup.foundation > 0:
             self.solid.add_residual(self._foundation(setup.foundation))
@@ -114,10 +114,10 @@ class Tube:
         of it. The particle forces of the last DEM state stay dead loads; this term only
         stiffens the FEM step as the filler would, and the next DEM state replaces it."""
         s = self.solid
-        F0 = ufl.Identity(3) + ufl.grad(self._increment_start)
+        F0 = ufl.Identity(3) + ufl.grad(self._predicted)
         n = ufl.dot(ufl.inv(F0).T, ufl.FacetNormal(self.mesh))
         n = n / ufl.sqrt(ufl.dot(n, n))
-        self._foundation_force = ufl.dot(s.u - self._increment_start, n) * k * n
+        self._foundation_force = ufl.dot(s.u - self._predicted, n) * k * n
         return ufl.dot(self._foundation_force, s.v) * s.ds(INNER)
 
     def foundation_force(self) -> np.ndarray:
@@ -145,9 +145,7 @@ class Tube:
     def add_front_forces(self, centre: np.ndarray, force: np.ndarray, moment: np.ndarray):
         """A rigid plug's load on the front face: resultant ``force`` (3,) N and ``moment``
         (3,) N·mm about ``centre`` (3,) mm (deformed), spread over the face's nodes
-        (adapters.transfer.plug_loads), added to the nodal forces of the next increment."""
-        from adapters.transfer import plug_loads
-
+        (fem.transfer.plug_loads), added to the nodal forces of the next increment."""
         nodes = self._front
         x = self.X[nodes] + self.solid.u.x.array.reshape(-1, 3)[nodes]
         self.solid.point_forces.reshape(-1, 3)[nodes] += plug_loads(x, centre, force, moment)
@@ -171,7 +169,7 @@ class Tube:
                     contact.begin_increment()
             start = self.solid.u.x.array.copy()
             self.solid.u.x.array[:] += self._rate * (target - self.stroke)
-            self._increment_start.x.array[:] = self.solid.u.x.array
+            self._predicted.x.array[:] = self.solid.u.x.array
             self.punch.x.array[:] = target
             report = self.solid.newton(rtol=s.newton_rtol, atol=s.newton_atol)
             inc.reports.append(report)

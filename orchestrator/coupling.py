@@ -20,11 +20,11 @@ from __future__ import annotations
 
 import math
 import time
+from functools import cached_property
+from pathlib import Path
 
 import numpy as np
 from dolfinx import io
-
-from pathlib import Path
 
 from adapters.transfer import MM, ring_layout, section_frames, transport, wall_loads, wall_mesh
 from fem.die import Die
@@ -68,16 +68,18 @@ class CoupledScene(DemScene):
         self.fem_iterations = 0
         super().open(piston_at)
 
+    def wall_points(self) -> np.ndarray:
+        """The FEM inner wall's nodes now (mm)."""
+        return self.tube.wall.points(self.tube.solid.u)
+
     def bore_mesh(self) -> TriMesh:
         """The tube's deformed inner wall, from the FEM (m)."""
-        wall = self.tube.wall
-        return wall_mesh(wall.points(self.tube.solid.u), wall.triangles)
+        return wall_mesh(self.wall_points(), self.tube.wall.triangles)
 
     def load_tube(self, walls):
         """The wall contact forces of a DEM state onto the FEM wall's nodes (dead loads)."""
         wall = self.tube.wall
-        tri, bary, force = wall_loads(walls, self.dem.wall_index("tube"), wall.points(self.tube.solid.u),
-                                      wall.triangles)
+        tri, bary, force = wall_loads(walls, self.dem.wall_index("tube"), self.wall_points(), wall.triangles)
         self.tube.set_wall_forces(tri, bary, force)
         on = walls.mesh == self.dem.wall_index("tube")
         self.loads, self.barycentric = (walls.point[on], force), bary   # what the FEM got (hoop_check, tests)
@@ -208,7 +210,7 @@ class ElbowScene(CoupledScene):
     front end at the start of the bend; the punch pushes its rear end along +x by the
     stroke. The filler is closed in by two rigid plugs: the punch face at the rear end
     and a plug fixed to the front end (its filler force goes to the front face's nodes
-    as a rigid plug's would: same resultant and moment, :func:`adapters.transfer.plug_loads`).
+    as a rigid plug's would: same resultant and moment, :func:`fem.transfer.plug_loads`).
 
     One increment, in the issue's order: the FEM with the filler forces of the previous
     DEM state → the balls carried with the tube's sections while LIGGGHTS' walls follow
@@ -219,8 +221,6 @@ class ElbowScene(CoupledScene):
 
     def tube_setup(self) -> TubeSetup:
         case, tube, die = self.case, self.case.tube, self.case.die
-        self.line = Centreline(tube.straight_length / MM, tube.bend_radius / MM, tube.bend_angle,
-                               die.exit_length / MM)
         steel = self.steel()
         per_mm3 = MM ** 3    # (N/m³) → (N/mm³)
         return TubeSetup(self.blank(), steel, choose_model(steel, large_rotations=True),
@@ -229,7 +229,9 @@ class ElbowScene(CoupledScene):
                          foundation=case.fem.filler_stiffness * per_mm3, front_plug=die.leading_plug / MM)
 
     def open(self, piston_at: float | None = None):
-        self.line = None
+        tube, die = self.case.tube, self.case.die
+        self.line = Centreline(tube.straight_length / MM, tube.bend_radius / MM, tube.bend_angle,
+                               die.exit_length / MM)     # the die's centreline (mm)
         self.plugs = None
         self.plug_offset = 0.0     # m: the punch face this far into the tube from its rear end
         super().open(piston_at)
@@ -245,17 +247,19 @@ class ElbowScene(CoupledScene):
 
     # --- the tube's sections and the plugs ------------------------------------------
 
-    def wall_points(self) -> np.ndarray:
-        """The FEM inner wall's nodes now (mm)."""
-        return self.tube.wall.points(self.tube.solid.u)
+    @cached_property
+    def rings(self) -> np.ndarray:
+        """The inner wall's nodes as rings (stations, around), see ring_layout."""
+        return ring_layout(self.tube.wall.points())
+
+    @cached_property
+    def ring_angle(self) -> np.ndarray:
+        """Angle of each ring position about the blank's axis (rad; 0 is +y, the bend's inside)."""
+        first = self.tube.wall.points()[self.rings[0]]
+        return np.arctan2(first[:, 2], first[:, 1])
 
     def frames(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Section centres (m) and frames of the wall nodes ``points`` (mm)."""
-        if not hasattr(self, "rings"):
-            reference = self.tube.wall.points()
-            self.rings = ring_layout(reference)
-            first = reference[self.rings[0]]
-            self.ring_angle = np.arctan2(first[:, 2], first[:, 1])
         c, R = section_frames(points[self.rings], self.ring_angle)
         return c * MM, R
 
@@ -373,9 +377,9 @@ class ElbowScene(CoupledScene):
         moved with them and load.follow_steps time steps after each."""
         load, d = self.case.load, self.case.particles.diameter
         x = self.dem.positions()
-        move = np.linalg.norm(transport(x, self.frames(before), self.frames(after)) - x, axis=1).max()
-        steps = max(1, math.ceil(move / (load.follow_fraction * d)))
         frames = self.frames(before)
+        move = np.linalg.norm(transport(x, frames, self.frames(after)) - x, axis=1).max()
+        steps = max(1, math.ceil(move / (load.follow_fraction * d)))
         for j in range(1, steps + 1):
             points = before + (after - before) * (j / steps)
             new = self.frames(points)
@@ -454,6 +458,7 @@ class ElbowScene(CoupledScene):
                  f"{row['max_thickness_ratio']:.3f}, ratio {state['ratio']:.2e}")
         if self.root:
             self.history.append(row, position_mm=shape["position_mm"])
+        self.last_row = row
         if k in self.snapshot_increments():
             self.write_particles(k, state)
         return row
@@ -503,16 +508,12 @@ class ElbowScene(CoupledScene):
         out["model"]["half_model"] = "no (full tube and full filler)"
         out["wall_updates"] = getattr(self, "follow_updates", 0)
         out["precompression"] = getattr(self, "precompression", None)
-        if self.increments_done and self.root:
-            from orchestrator.output import read_history
-
-            h = read_history(self.out / "history.h5")
-            out.update(stroke_mm=float(h["stroke"][-1] * 1e3), bend_angle_deg=float(h["bend_angle_deg"][-1]),
-                       forming_force_N=float(h["piston_force"][-1]),
-                       max_ovality=float(h["max_ovality"][-1]),
-                       thickness_ratio_range=[float(h["min_thickness_ratio"][-1]),
-                                              float(h["max_thickness_ratio"][-1])],
-                       wrinkle_mm=float(h["wrinkle_mm"][-1]))
+        row = getattr(self, "last_row", None)
+        if row is not None:
+            out.update(stroke_mm=row["stroke"] * 1e3, bend_angle_deg=row["bend_angle_deg"],
+                       forming_force_N=row["piston_force"], max_ovality=row["max_ovality"],
+                       thickness_ratio_range=[row["min_thickness_ratio"], row["max_thickness_ratio"]],
+                       wrinkle_mm=row["wrinkle_mm"])
         acc = out.get("accelerator_stages") or {}
         out["accel_time_s"] = acc.get("solve_time_s", 0.0)
         out["status"] = "completed" if status == "ok" else status

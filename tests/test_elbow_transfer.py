@@ -7,7 +7,8 @@ import math
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from adapters.transfer import plug_loads, ring_layout, section_frames, transport
+from adapters.transfer import ring_layout, section_frames, transport
+from fem.transfer import plug_loads
 from meshes.tube import Centreline
 
 
