@@ -13,7 +13,7 @@ DEBIAN_PACKAGES = liggghts libliggghts-dev liggghts-doc python3-dolfinx python3-
 	python3-pytest python3-tqdm python3-pint python3-pydantic openmpi-bin libopenblas0-pthread
 STAMP = .cache/setup.stamp
 
-.PHONY: setup run test settle compress bulge compare-bulge elbow elbow-paper compare-elbow settle-mpi bench-accel validate-fem perf-fem clean
+.PHONY: setup run test settle compress bulge compare-bulge elbow elbow-paper compare-elbow settle-mpi bench-accel validate-fem push-bend perf-fem clean
 setup: $(STAMP)
 $(STAMP): Makefile
 	@missing=$$(for p in $(DEBIAN_PACKAGES); do dpkg-query -W -f='$${Status}\n' $$p 2>/dev/null \
@@ -75,6 +75,10 @@ bench-accel: setup
 # The tube model against analytic solutions (fine meshes; the tests run coarser ones).
 validate-fem: setup
 	$(PYTHON) -m fem.validate --out runs/validate-fem
+
+# The tube alone pushed 2 mm into the elbow die's bend, with and without the leading plug (a few minutes).
+push-bend: setup
+	$(PYTHON) -m fem.push_bend --out runs/push-bend
 
 # Time per Newton iteration of the tube, default elbow and paper-scale meshes, serial and on NP ranks.
 perf-fem: setup

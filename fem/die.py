@@ -49,13 +49,26 @@ class Die:
             return entry
         rho = ufl.sqrt((x[0] - L) ** 2 + (R - x[1]) ** 2)
         arc = ufl.sqrt((R - rho) ** 2 + x[2] ** 2)
-        p0 = np.array([L + R * math.sin(a), R * (1 - math.cos(a)), 0.0])
-        t = np.array([math.cos(a), math.sin(a), 0.0])
+        p0, t = line.arc_end()
         rel = x - ufl.as_vector(p0.tolist())
         along = ufl.dot(rel, ufl.as_vector(t.tolist()))
         side = rel - along * ufl.as_vector(t.tolist())
         exit_ = ufl.sqrt(ufl.dot(side, side))
         return ufl.conditional(ufl.le(x[0], L), entry, ufl.conditional(ufl.gt(along, 0.0), exit_, arc))
+
+    def station(self, x):
+        """UFL: the arc length (mm) of the centreline point whose normal plane holds x:
+        x along the entry straight, L + R·(angle about the bend axis) in the arc, and
+        beyond the arc's end along the exit straight. Constant over a section square
+        to the centreline."""
+        line = self.centreline
+        L, R, a = line.straight_length, line.bend_radius, line.bend_angle
+        if a == 0:
+            return x[0]
+        p0, t = line.arc_end()
+        along = ufl.dot(x - ufl.as_vector(p0.tolist()), ufl.as_vector(t.tolist()))
+        arc = L + R * ufl.atan_2(x[0] - L, R - x[1])
+        return ufl.conditional(ufl.le(x[0], L), x[0], ufl.conditional(ufl.gt(along, 0.0), L + R * a + along, arc))
 
     def distance_numpy(self, x: np.ndarray) -> np.ndarray:
         """The same distance for points (k, 3) (reporting, tests)."""
@@ -66,8 +79,7 @@ class Die:
             return entry
         rho = np.hypot(x[:, 0] - L, R - x[:, 1])
         arc = np.hypot(R - rho, x[:, 2])
-        p0 = np.array([L + R * math.sin(a), R * (1 - math.cos(a)), 0.0])
-        t = np.array([math.cos(a), math.sin(a), 0.0])
+        p0, t = line.arc_end()
         rel = x - p0
         along = rel @ t
         exit_ = np.linalg.norm(rel - along[:, None] * t, axis=1)

@@ -239,6 +239,19 @@ class Solid:
         b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
         return float(b.dot(w.vector))
 
+    def resultant(self, term) -> np.ndarray:
+        """Σ over the nodes of a residual term's nodal values (3,): for a term in (u, v)
+        added with :meth:`add_residual`, minus the resultant force it puts on the body (N)."""
+        if not hasattr(self, "_resultants"):
+            self._resultants = {}
+        if id(term) not in self._resultants:
+            self._resultants[id(term)] = fem.form(term)
+        b = fpetsc.assemble_vector(self._resultants[id(term)])
+        b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        n = self.V.dofmap.index_map.size_local * self.V.dofmap.index_map_bs
+        local = b.array_r[:n].reshape(-1, 3).sum(axis=0)
+        return self.comm.allreduce(local, op=MPI.SUM)
+
     def equivalent_plastic_strain(self) -> np.ndarray:
         """ε̄p per quadrature point, shape (cells, nq)."""
         return self.state.eps_p.reshape(len(self.cells), self.nq)

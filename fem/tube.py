@@ -17,7 +17,7 @@ import ufl
 from dolfinx import fem, io
 from mpi4py import MPI
 
-from fem.die import Die, DieContact
+from fem.die import QUADRATURE_DEGREE, Die, DieContact
 from fem.material import Steel
 from fem.solid import NewtonReport, Solid
 from fem.transfer import InnerWall, nodal_forces, plug_loads
@@ -34,7 +34,7 @@ class TubeSetup:
     foundation: float = 0.0          # N/mm³: filler stiffness predictor on the inner wall (0: none)
     front_plug: float = 0.0          # mm: length of the leading plug inside the front end (0: none)
     newton_rtol: float = 1e-8
-    newton_atol: float = 1e-8        # N: above the assembly's residual floor (~1e-8 N)
+    newton_atol: float = 1e-6        # N: 100 x the residual floor of the assembly (1.1-1.2e-8 N on the push-bend blank)
 
 
 @dataclass
@@ -54,6 +54,7 @@ class Tube:
         blank = setup.blank
         self.mesh, self.facets = build(blank)
         self.solid = Solid(self.mesh, self.facets, setup.steel, setup.model)
+        self.ds_inner = self.solid.ds(INNER, metadata={"quadrature_degree": QUADRATURE_DEGREE})
         self.punch = self.solid.fix(0, REAR)
         for c in (1, 2):
             self.solid.fix(c, REAR)
@@ -88,23 +89,41 @@ class Tube:
                 "die": "none" if s.die is None else
                 f"rigid analytic, penalty {s.die.penalty:g} N/mm3, friction {s.die.friction}",
                 "leading_plug": "none" if self.plug is None else
-                f"{s.front_plug:g} mm inside the front end, following the die centreline, frictionless"}
+                f"{s.front_plug:g} mm inside the front end, rigid: sections centred on and square to the die "
+                f"centreline, frictionless"}
 
     def _leading_plug(self, die: Die, length: float) -> DieContact:
-        """A plug inside the front end, ``length`` mm long, that follows the die's
-        centreline (it is centred by the wall in the die's bore): the inner wall there
-        stays at least r_i − clearance from the centreline, frictionless, with the die's
-        penalty. It keeps the free front section round as a plug in the tube's end does."""
+        """A rigid plug inside the front end, ``length`` mm long, carried by the wall in the
+        die's tight bore: over its length the tube's sections stay centred on the die's
+        centreline and square to it, frictionless. Centred: the inner wall there stays at
+        least r_i − clearance from the centreline (the die's penalty). Square: a penalty
+        ½ k (∂σ/∂θ / r)² per unit area of the inner wall, σ the centreline station of a
+        point (Die.station) and θ the angle about the blank's axis, with k = penalty · r_i²
+        (a ring point's offset r β from the normal plane of a section tilted by β costs the
+        die's penalty). Without it the free front end follows the bend by shearing its
+        sections, which stay nearly square to the entry axis, instead of turning them."""
         blank = self.setup.blank
         front = blank.start + blank.length
         clearance = die.radius - blank.outer_radius
-        return DieContact(self.solid, die, INNER, round_radius=blank.inner_radius,
-                          inside_radius=blank.inner_radius - clearance,
-                          region=lambda X: ufl.conditional(ufl.ge(X[0], front - length), 1.0, 0.0))
+
+        def region(X):
+            return ufl.conditional(ufl.ge(X[0], front - length), 1.0, 0.0)
+        support = DieContact(self.solid, die, INNER, round_radius=blank.inner_radius,
+                             inside_radius=blank.inner_radius - clearance, region=region)
+        s, X = self.solid, ufl.SpatialCoordinate(self.mesh)
+        r = ufl.sqrt(X[1] ** 2 + X[2] ** 2)
+        around = ufl.as_vector([0.0, -X[2] / r, X[1] / r])
+        tilt = ufl.dot(ufl.grad(die.station(X + s.u)), around)
+        k = die.penalty * blank.inner_radius ** 2
+        self._square = ufl.derivative(0.5 * k * region(X) * tilt ** 2 * self.ds_inner, s.u, s.v)
+        s.add_residual(self._square)
+        return support
 
     def plug_reaction(self) -> np.ndarray:
-        """Force (3,) N of the leading plug on the tube."""
-        return np.zeros(3) if self.plug is None else self.plug.reaction()
+        """Force (3,) N of the leading plug on the tube (centring and squaring)."""
+        if self.plug is None:
+            return np.zeros(3)
+        return self.plug.reaction() - self.solid.resultant(self._square)
 
     def _foundation(self, k: float):
         """Residual of the filler stiffness predictor: a Winkler foundation of k N/mm³ on the
@@ -118,15 +137,14 @@ class Tube:
         n = ufl.dot(ufl.inv(F0).T, ufl.FacetNormal(self.mesh))
         n = n / ufl.sqrt(ufl.dot(n, n))
         self._foundation_force = ufl.dot(s.u - self._predicted, n) * k * n
-        return ufl.dot(self._foundation_force, s.v) * s.ds(INNER)
+        return ufl.dot(self._foundation_force, s.v) * self.ds_inner
 
     def foundation_force(self) -> np.ndarray:
         """Resultant (3,) N of the foundation on the wall at the present state."""
         if self.setup.foundation <= 0:
             return np.zeros(3)
         if not hasattr(self, "_foundation_forms"):
-            ds = self.solid.ds(INNER)
-            self._foundation_forms = [fem.form(-self._foundation_force[k] * ds) for k in range(3)]
+            self._foundation_forms = [fem.form(-self._foundation_force[k] * self.ds_inner) for k in range(3)]
         return np.array([self.solid.comm.allreduce(fem.assemble_scalar(f), op=MPI.SUM)
                          for f in self._foundation_forms])
 

@@ -24,11 +24,14 @@ class Centreline:
     bend_angle: float = 0.0
     exit_length: float = 0.0
 
+    def arc_end(self) -> tuple[np.ndarray, np.ndarray]:
+        """End point and unit tangent of the arc (the exit straight's start)."""
+        L, R, a = self.straight_length, self.bend_radius, self.bend_angle
+        return np.array([L + R * math.sin(a), R * (1 - math.cos(a)), 0.0]), np.array([math.cos(a), math.sin(a), 0.0])
+
     def end(self) -> tuple[np.ndarray, np.ndarray]:
         """End point and unit tangent of the centreline."""
-        L, R, a = self.straight_length, self.bend_radius, self.bend_angle
-        p = np.array([L + R * math.sin(a), R * (1 - math.cos(a)), 0.0])
-        t = np.array([math.cos(a), math.sin(a), 0.0])
+        p, t = self.arc_end()
         return p + self.exit_length * t, t
 
     def at(self, s: np.ndarray) -> np.ndarray:

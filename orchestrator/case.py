@@ -214,7 +214,7 @@ class Die(Section):
     friction: float = Field(0.05, ge=0, le=1)
     penalty: float = Q("N/m^3", 1e13, gt=0, le=1e18)
     exit_length: float = Q("m", 0.05, ge=0, le=10.0)
-    leading_plug: float = Q("m", 0.0, ge=0, le=1.0)   # plug in the front end, following the centreline (0: none)
+    leading_plug: float = Q("m", 0.0, ge=0, le=1.0)   # rigid plug in the front end: sections centred and square to the die (0: none)
 
 
 class Case(BaseModel):

@@ -51,7 +51,7 @@ def test_elbow_writes_what_a_forming_engineer_reads(elbow):
         assert np.isfinite(summary[key]), key
     assert summary["model"]["material"] == "elastic" and summary["model"]["plasticity"] == "none"
     assert summary["model"]["die"].startswith("rigid analytic")
-    assert summary["model"]["leading_plug"].startswith("15 mm")
+    assert summary["model"]["leading_plug"].startswith("3 mm")
     pre = summary["precompression"]
     assert abs(pre["force_N"] / pre["target_N"] - 1) <= 0.05 and pre["offset_m"] > 0
     for f in ("plots/forming.png", "plots/shape.png", "plots/wall_pressure.png", "tube.xdmf", "tube.h5",
