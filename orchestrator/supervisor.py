@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import os
 import re
+import signal
 import subprocess
 import sys
 from pathlib import Path
@@ -59,18 +60,23 @@ def run_worker(args: list[str], logs: list[Path]) -> int:
     """Run ``orchestrator.worker`` with ``args``; output passes through.
 
     Returns the worker's code for 0, 2, 3 and 4; raises :class:`SolverError` otherwise.
+    A SIGTERM to this process is passed on to the worker, which would otherwise run on.
     """
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([str(ROOT)] + [p for p in [env.get("PYTHONPATH")] if p])
     proc = subprocess.Popen([sys.executable, "-m", "orchestrator.worker", *args], env=env,
                             stdout=subprocess.PIPE, text=True, errors="replace", bufsize=1)
     seen: list[str] = []
-    for line in proc.stdout:
-        sys.stdout.write(line)
-        sys.stdout.flush()
-        if line.startswith("ERROR"):
-            seen.append(line)
-    code = proc.wait()
+    previous = signal.signal(signal.SIGTERM, lambda signum, frame: proc.send_signal(signum))
+    try:
+        for line in proc.stdout:
+            sys.stdout.write(line)
+            sys.stdout.flush()
+            if line.startswith("ERROR"):
+                seen.append(line)
+        code = proc.wait()
+    finally:
+        signal.signal(signal.SIGTERM, previous)
     if code in (EXIT_OK, EXIT_BAD_INPUT, WORKER_REPORTED, WORKER_BUG):
         return code
     texts = ["".join(seen)] + [Path(p).read_text(errors="replace") for p in logs if Path(p).is_file()]

@@ -118,3 +118,32 @@ def test_compare_plots_the_runs_side_by_side(compress_runs, tmp_path):
     assert png.stat().st_size > 10000
     bad = cli("compare", compress_runs["off"], tmp_path)
     assert bad.returncode == 2 and "not a finished run folder" in bad.stderr
+
+
+def test_a_terminated_run_stops_its_solver_and_says_so(tmp_path):
+    """SIGTERM to the command line reaches the solver process (it used to run on, holding
+    the run's files); the summary records the failure."""
+    import signal
+    import time
+
+    data = copy.deepcopy(SMALL_CASE)
+    data["dem"]["max_settle_time"] = "10 s"          # far longer than the test waits
+    data["dem"]["settle_tolerance"] = 1e-12
+    case = write_case(tmp_path / "long.toml", data)
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    front = subprocess.Popen([PYTHON, "-m", "orchestrator", "run", str(case), "--out", str(tmp_path / "out")],
+                             cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    for line in front.stdout:
+        if "settle: t =" in line:
+            break
+    worker = int(subprocess.run(["pgrep", "-P", str(front.pid)], capture_output=True, text=True).stdout.split()[0])
+    front.send_signal(signal.SIGTERM)
+    _, err = front.communicate(timeout=60)
+    assert front.returncode == 1, err[-2000:]
+    for _ in range(50):
+        if not os.path.exists(f"/proc/{worker}"):
+            break
+        time.sleep(0.1)
+    assert not os.path.exists(f"/proc/{worker}")
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["status"] == "failed" and "signal 15" in summary["reason"]
