@@ -124,20 +124,17 @@ class DieContact:
         self.pressure = pressure
         self.friction_traction = -friction * pressure * slip_t / ufl.sqrt(ufl.dot(slip_t, slip_t) + eps ** 2)
         ds = self.ds = solid.ds(tag, metadata={"quadrature_degree": QUADRATURE_DEGREE})
-        term = pressure * ufl.dot(self.normal, v) * ds
+        self.term = pressure * ufl.dot(self.normal, v) * ds
         if friction > 0:
-            term -= ufl.dot(self.friction_traction, v) * ds
-        solid.add_residual(term)
+            self.term -= ufl.dot(self.friction_traction, v) * ds
+        solid.add_residual(self.term)
 
     def begin_increment(self):
         self.start.x.array[:] = self.solid.u.x.array
 
     def reaction(self) -> np.ndarray:
         """Total force of the die on the tube (N), normal and friction parts summed."""
-        if not hasattr(self, "_reaction"):
-            self._reaction = [fem.form((-self.pressure * self.normal[k] + self.friction_traction[k]) * self.ds)
-                              for k in range(3)]
-        return np.array([self.solid.comm.allreduce(fem.assemble_scalar(f), op=MPI.SUM) for f in self._reaction])
+        return -self.solid.resultant(self.term)
 
     def normal_force(self) -> float:
         """∫ k⟨g⟩₊ dA (N): the die's total normal force magnitude."""

@@ -75,6 +75,7 @@ class Solid:
         self._saved = None
         self._forms = None
         self._solver = None
+        self._resultants = {}          # compiled forms of resultant(), by term
 
     # --- forms ---------------------------------------------------------------------
 
@@ -242,8 +243,6 @@ class Solid:
     def resultant(self, term) -> np.ndarray:
         """Σ over the nodes of a residual term's nodal values (3,): for a term in (u, v)
         added with :meth:`add_residual`, minus the resultant force it puts on the body (N)."""
-        if not hasattr(self, "_resultants"):
-            self._resultants = {}
         if id(term) not in self._resultants:
             self._resultants[id(term)] = fem.form(term)
         b = fpetsc.assemble_vector(self._resultants[id(term)])

@@ -15,7 +15,6 @@ from pathlib import Path
 import numpy as np
 import ufl
 from dolfinx import fem, io
-from mpi4py import MPI
 
 from fem.die import QUADRATURE_DEGREE, Die, DieContact
 from fem.material import Steel
@@ -62,14 +61,16 @@ class Tube:
             self.solid.fix(2, SYMMETRY)
         self.contact = None if setup.die is None else \
             DieContact(self.solid, setup.die, OUTER, round_radius=blank.outer_radius)
-        self.plug = None
+        self.plug = self._square = None
         if setup.front_plug > 0 and setup.die is not None:
-            self.plug = self._leading_plug(setup.die, setup.front_plug)
+            self.plug, self._square = self._leading_plug(setup.die, setup.front_plug)
         self.wall = InnerWall(self.solid.V, self.facets)
         self._predicted = fem.Function(self.solid.V)
         self._rate = np.zeros_like(self.solid.u.x.array)   # predictor: du/dstroke of the last sub-step
+        self._foundation_term = None
         if setup.foundation > 0:
-            self.solid.add_residual(self._foundation(setup.foundation))
+            self._foundation_term = self._foundation(setup.foundation)
+            self.solid.add_residual(self._foundation_term)
         self.stroke = 0.0
         self.X = x = self.solid.V.tabulate_dof_coordinates()   # reference node positions (mm)
         self._rear = fem.Function(self.solid.V)
@@ -92,7 +93,7 @@ class Tube:
                 f"{s.front_plug:g} mm inside the front end, rigid: sections centred on and square to the die "
                 f"centreline, frictionless"}
 
-    def _leading_plug(self, die: Die, length: float) -> DieContact:
+    def _leading_plug(self, die: Die, length: float):
         """A rigid plug inside the front end, ``length`` mm long, carried by the wall in the
         die's tight bore: over its length the tube's sections stay centred on the die's
         centreline and square to it, frictionless. Centred: the inner wall there stays at
@@ -101,7 +102,8 @@ class Tube:
         point (Die.station) and θ the angle about the blank's axis, with k = penalty · r_i²
         (a ring point's offset r β from the normal plane of a section tilted by β costs the
         die's penalty). Without it the free front end follows the bend by shearing its
-        sections, which stay nearly square to the entry axis, instead of turning them."""
+        sections, which stay nearly square to the entry axis, instead of turning them.
+        Returns the centring contact and the squaring residual term."""
         blank = self.setup.blank
         front = blank.start + blank.length
         clearance = die.radius - blank.outer_radius
@@ -115,9 +117,9 @@ class Tube:
         around = ufl.as_vector([0.0, -X[2] / r, X[1] / r])
         tilt = ufl.dot(ufl.grad(die.station(X + s.u)), around)
         k = die.penalty * blank.inner_radius ** 2
-        self._square = ufl.derivative(0.5 * k * region(X) * tilt ** 2 * self.ds_inner, s.u, s.v)
-        s.add_residual(self._square)
-        return support
+        square = ufl.derivative(0.5 * k * region(X) * tilt ** 2 * self.ds_inner, s.u, s.v)
+        s.add_residual(square)
+        return support, square
 
     def plug_reaction(self) -> np.ndarray:
         """Force (3,) N of the leading plug on the tube (centring and squaring)."""
@@ -136,17 +138,11 @@ class Tube:
         F0 = ufl.Identity(3) + ufl.grad(self._predicted)
         n = ufl.dot(ufl.inv(F0).T, ufl.FacetNormal(self.mesh))
         n = n / ufl.sqrt(ufl.dot(n, n))
-        self._foundation_force = ufl.dot(s.u - self._predicted, n) * k * n
-        return ufl.dot(self._foundation_force, s.v) * self.ds_inner
+        return ufl.dot(ufl.dot(s.u - self._predicted, n) * k * n, s.v) * self.ds_inner
 
     def foundation_force(self) -> np.ndarray:
         """Resultant (3,) N of the foundation on the wall at the present state."""
-        if self.setup.foundation <= 0:
-            return np.zeros(3)
-        if not hasattr(self, "_foundation_forms"):
-            self._foundation_forms = [fem.form(-self._foundation_force[k] * self.ds_inner) for k in range(3)]
-        return np.array([self.solid.comm.allreduce(fem.assemble_scalar(f), op=MPI.SUM)
-                         for f in self._foundation_forms])
+        return np.zeros(3) if self._foundation_term is None else -self.solid.resultant(self._foundation_term)
 
     # --- loads ---------------------------------------------------------------------------
 
