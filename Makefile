@@ -13,7 +13,7 @@ DEBIAN_PACKAGES = liggghts libliggghts-dev liggghts-doc python3-dolfinx python3-
 	python3-pytest python3-tqdm python3-pint python3-pydantic openmpi-bin libopenblas0-pthread
 STAMP = .cache/setup.stamp
 
-.PHONY: setup run test settle compress bulge compare-bulge elbow elbow-paper compare-elbow settle-mpi bench-accel validate-fem push-bend perf-fem clean
+.PHONY: setup run test settle compress bulge compare-bulge elbow elbow-paper compare-elbow tradeoff tradeoff-elbow settle-mpi bench-accel validate-fem push-bend perf-fem clean
 setup: $(STAMP)
 $(STAMP): Makefile
 	@missing=$$(for p in $(DEBIAN_PACKAGES); do dpkg-query -W -f='$${Status}\n' $$p 2>/dev/null \
@@ -64,6 +64,20 @@ compare-elbow: setup
 compare-bulge: setup
 	$(call compare_modes,bulge)
 	$(PYTHON) -m orchestrator compare $(addprefix runs/compare-bulge/,$(COMPARE_MODES)) --out runs/compare-bulge/compare.png
+
+# Speed against accuracy: settings varied one at a time around the finest, table.json and tradeoff.png.
+# tradeoff: the bulge case (accelerator tolerance, increments, ball size, FEM mesh; about 20 minutes).
+# tradeoff-elbow: the same on the elbow's first 10 deg (long: about 1.5 hours). Neither is a CI test.
+TRADEOFF_ARGS = --set accelerator.mode eq3.2 --vary accelerator.tolerance 1e-4 1e-2 \
+	--vary load.increments 8 4 2 --vary particles.diameter '2.5 mm' '3 mm' '4 mm' --vary fem.around 64 32
+tradeoff: setup
+	$(PYTHON) -m orchestrator tradeoff cases/bulge.toml $(TRADEOFF_ARGS) --out runs/tradeoff
+
+TRADEOFF_ELBOW_ARGS = --set load.stroke '7.85 mm' --set accelerator.mode eq3.2 \
+	--vary accelerator.tolerance 1e-4 1e-2 --vary load.increments 4 2 \
+	--vary particles.diameter '2 mm' '3 mm' --vary fem.around 32 24
+tradeoff-elbow: setup
+	$(PYTHON) -m orchestrator tradeoff cases/elbow.toml $(TRADEOFF_ELBOW_ARGS) --out runs/tradeoff-elbow
 
 settle-mpi: setup
 	mpirun -np $(NP) $(PYTHON) -m orchestrator run cases/settle.toml --out runs/settle-mpi

@@ -3,8 +3,8 @@ without the leading plug: does the front section turn with the die?
 
 For each stroke it prints the front ring's rotation (the normal of its best-fit plane,
 from the entry axis) beside the die's angle at the front ring's centre, how far that
-centre is off the die's centreline, the punch force and the die's and the plug's
-reactions. Units mm, N, degrees. Writes runs/push-bend/results.json.
+centre is off the die's centreline, the largest lag of any ring's rotation behind the
+die's angle at its centre, the punch force and the die's and the plug's reactions. Units mm, N, degrees. Writes runs/push-bend/results.json.
 """
 from __future__ import annotations
 
@@ -39,16 +39,19 @@ def push(plug: float, stroke: float, step: float, length: float = 40.0, along: i
     for target in np.arange(1, round(stroke / step) + 1) * step:
         inc = tube.advance(float(target))
         centre, frame = section_frames(tube.wall.points(tube.solid.u)[rings], angle)
-        c, t = centre[-1], frame[-1][:, 0]
+        turned = np.degrees(np.arctan2(frame[:, 1, 0], frame[:, 0, 0]))
+        die_angle = np.degrees(np.maximum(0.0, np.arctan2(centre[:, 0] - length, bend_radius - centre[:, 1])))
+        c = centre[-1]
         row = {"stroke_mm": float(target), "converged": inc.converged, "newton_iterations": inc.newton_iterations,
-               "front_rotation_deg": math.degrees(math.atan2(t[1], t[0])),
-               "die_angle_deg": math.degrees(max(0.0, math.atan2(c[0] - length, bend_radius - c[1]))),
+               "front_rotation_deg": float(turned[-1]), "die_angle_deg": float(die_angle[-1]),
+               "worst_lag_deg": float(np.max(die_angle - turned)),
                "off_centreline_mm": float(np.linalg.norm(c - line.axis_point(c[None])[0])),
                "punch_force_N": tube.forming_force(), "die_force_N": tube.die_reaction().tolist(),
                "plug_force_N": tube.plug_reaction().tolist()}
         rows.append(row)
         say(f"plug {plug:g} mm, stroke {target:5.2f}: front turned {row['front_rotation_deg']:6.2f} deg "
-            f"(die {row['die_angle_deg']:5.2f}), {row['off_centreline_mm']:.3f} mm off the centreline; punch "
+            f"(die {row['die_angle_deg']:5.2f}), {row['off_centreline_mm']:.3f} mm off the centreline, sections "
+            f"behind it lag the die by up to {row['worst_lag_deg']:.2f} deg; punch "
             f"{row['punch_force_N']:7.1f} N, die ({', '.join(f'{f:.1f}' for f in row['die_force_N'])}) N, "
             f"plug ({', '.join(f'{f:.1f}' for f in row['plug_force_N'])}) N; "
             f"{inc.newton_iterations} Newton iterations", flush=True)

@@ -9,7 +9,10 @@ A = dP/dF; both live in quadrature spaces, so the weak forms are just
     jacobian  J(u; w, v) = ∫ (A : ∇w) : ∇v dX + (their derivatives)
 
 Newton with backtracking on ‖R‖ solves an increment; a failed increment is undone
-by :meth:`Solid.restore`. The linear solver is MUMPS (LU), rebuilt after a failure.
+by :meth:`Solid.restore`. The linear solver is MUMPS (LU), rebuilt after it fails.
+One scalar unknown besides u may join the solve (``unknown``, e.g. the station of
+:class:`fem.plug.LeadingPlug`): its equation is bordered onto the linear system and
+eliminated (two solves with one factorisation per iteration).
 Why P2 on hex8 with one layer: it bends a thin wall correctly (P1 locks; see
 ../shared/notes/dolfinx-0.5-tube-facts.md).
 """
@@ -72,6 +75,7 @@ class Solid:
         self.extra_residual = []       # UFL terms in (u, v), e.g. pressure or die contact
         self.bcs: list = []
         self.point_forces = np.zeros_like(self.u.x.array)   # nodal external forces (N), Function layout
+        self.unknown = None            # a scalar unknown solved with u (value, set, residual, coupling, stiffness)
         self._saved = None
         self._forms = None
         self._solver = None
@@ -143,9 +147,24 @@ class Solid:
         return b
 
     def _free_norm(self, b: PETSc.Vec) -> float:
-        """‖R‖ without the Dirichlet rows (those hold the boundary-value error, not force)."""
+        """‖R‖ without the Dirichlet rows (those hold the boundary-value error, not force),
+        the scalar unknown's equation included."""
         r = b.array_r[self._free]
-        return float(np.sqrt(self.comm.allreduce(np.dot(r, r), op=MPI.SUM)))
+        extra = 0.0 if self.unknown is None else self.unknown.residual() ** 2
+        return float(np.sqrt(self.comm.allreduce(np.dot(r, r), op=MPI.SUM) + extra))
+
+    def _solve(self, ksp: PETSc.KSP, b: PETSc.Vec, dx: PETSc.Vec) -> float:
+        """The Newton correction: dx for u and the scalar unknown's (returned, 0 without one).
+        Bordered system [A g; gᵀ h] [dx; ds] = [b; r], g = ∂R/∂s, by elimination."""
+        ksp.solve(b, dx)
+        if self.unknown is None:
+            return 0.0
+        g = self.unknown.coupling(self.bcs)
+        z = g.duplicate()
+        ksp.solve(g, z)
+        ds = (self.unknown.residual() - g.dot(dx)) / (self.unknown.stiffness() - g.dot(z))
+        dx.axpy(-ds, z)
+        return ds
 
     def _linear_solver(self, A: PETSc.Mat) -> PETSc.KSP:
         if self._solver is None:
@@ -158,12 +177,14 @@ class Solid:
         return self._solver
 
     def newton(self, rtol: float = 1e-9, atol: float = 1e-8, max_iterations: int = 25,
-               scale: float = 0.0, halvings: int = 6) -> NewtonReport:
+               scale: float = 0.0, halvings: int = 6, stall: int = 6) -> NewtonReport:
         """Solve R(u) = 0 from the present u. Converged when ‖R‖ ≤ max(atol, rtol·ref),
         ref = max(‖R‖ at the first iteration, ``scale``); atol stays above the residual
         floor of the assembly (~1e-8 N, see the facts note). Backtracking halves the
         step while ‖R‖ does not decrease; a full step may raise it once in a row (below
-        OVERSHOOT × the first residual)."""
+        OVERSHOOT × the first residual). Gives up when the last ``stall`` iterations did
+        not halve the smallest ‖R‖ reached before them (contacts cycling: a smaller
+        load step does better than more iterations)."""
         t0 = time.perf_counter()
         if self._forms is None:
             self._compile()
@@ -179,14 +200,21 @@ class Solid:
             A = fpetsc.assemble_matrix(jacobian, self.bcs)
             A.assemble()
             ksp = self._linear_solver(A)
-            ksp.solve(b, dx)
-            if ksp.getConvergedReason() < 0 or not np.all(np.isfinite(dx.array_r)):
+            ds = self._solve(ksp, b, dx)
+            if ksp.getConvergedReason() < 0 or not np.all(np.isfinite(dx.array_r)) or not np.isfinite(ds):
+                # A failed factorisation is not reused. Destroyed, not only dropped: a
+                # dropped KSP kept its MUMPS factors (130 MB each on the push-bend blank).
+                ksp.destroy()
+                self._solver = None
                 break
             start = self.u.x.array.copy()
+            s0 = None if self.unknown is None else self.unknown.value
             step = 1.0
             for _ in range(halvings + 1):
                 self.u.x.array[:] = start
                 self.u.vector.axpy(-step, dx)
+                if s0 is not None:
+                    self.unknown.set(s0 - step * ds)
                 self.u.x.scatter_forward()
                 self.update_stress(with_tangent=False)
                 b_new = self._residual()
@@ -204,24 +232,27 @@ class Solid:
                 break
             b, norm = b_new, new
             report.history.append(norm)
+            h = report.history
+            if len(h) > stall + 2 and min(h[-stall:]) > 0.5 * min(h[1:-stall]):
+                break
             self.update_stress(with_tangent=True)
         report.residual, report.converged = norm, bool(norm <= tol)
         report.time_s = time.perf_counter() - t0
-        if not report.converged:
-            self._solver = None      # a failed factorisation state is not reused (facts note)
         return report
 
     # --- increments ----------------------------------------------------------------------
 
     def save(self):
-        """Remember u and the committed state: the start of an increment."""
-        self._saved = (self.u.x.array.copy(), self.state.copy())
+        """Remember u, the scalar unknown and the committed state: the start of an increment."""
+        self._saved = (self.u.x.array.copy(), self.state.copy(), None if self.unknown is None else self.unknown.value)
 
     def restore(self):
         """Back to the last :meth:`save` (a failed increment)."""
-        u, state = self._saved
+        u, state, s = self._saved
         self.u.x.array[:] = u
         self.state = state.copy()
+        if s is not None:
+            self.unknown.set(s)
 
     def commit(self):
         """Accept the increment: the trial state becomes the committed one."""

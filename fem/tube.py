@@ -1,9 +1,9 @@
 """The tube of push-bending: the blank in the rigid die, pushed by the punch, loaded by
 the particles from inside. The FEM half of the coupling.
 
-Units: mm, N, MPa. Lifecycle: ``Tube(setup)`` → per increment ``set_particle_forces``,
-``advance(stroke)`` (cutback inside), ``forming_force``/``die_reaction``,
-``write_inner_wall`` and ``write_fields``. The punch drives the rear end face along the
+Units: mm, N, MPa. Lifecycle: ``Tube(setup)`` → per increment ``set_wall_forces`` (or
+``set_particle_forces``), ``advance(stroke)`` (the loads ramped, cutback inside),
+``forming_force``/``die_reaction``, ``write_inner_wall`` and ``write_fields``. The punch drives the rear end face along the
 entry axis (+x) by displacement control; its transverse motion is held.
 """
 from __future__ import annotations
@@ -18,6 +18,7 @@ from dolfinx import fem, io
 
 from fem.die import QUADRATURE_DEGREE, Die, DieContact
 from fem.material import Steel
+from fem.plug import LeadingPlug
 from fem.solid import NewtonReport, Solid
 from fem.transfer import InnerWall, nodal_forces, plug_loads
 from meshes.blank import FRONT, INNER, OUTER, REAR, SYMMETRY, Blank, build
@@ -61,12 +62,14 @@ class Tube:
             self.solid.fix(2, SYMMETRY)
         self.contact = None if setup.die is None else \
             DieContact(self.solid, setup.die, OUTER, round_radius=blank.outer_radius)
-        self.plug = self._square = None
+        self.plug = self._plug_support = None
         if setup.front_plug > 0 and setup.die is not None:
-            self.plug, self._square = self._leading_plug(setup.die, setup.front_plug)
+            self.plug, self._plug_support = self._leading_plug(setup.die, setup.front_plug)
         self.wall = InnerWall(self.solid.V, self.facets)
+        self.loads = np.zeros_like(self.solid.u.x.array)   # N, nodal: the particles' forces for the next advance
         self._predicted = fem.Function(self.solid.V)
         self._rate = np.zeros_like(self.solid.u.x.array)   # predictor: du/dstroke of the last sub-step
+        self._plug_rate = 0.0                                 # and the plug's ds/dstroke
         self._foundation_term = None
         if setup.foundation > 0:
             self._foundation_term = self._foundation(setup.foundation)
@@ -90,42 +93,38 @@ class Tube:
                 "die": "none" if s.die is None else
                 f"rigid analytic, penalty {s.die.penalty:g} N/mm3, friction {s.die.friction}",
                 "leading_plug": "none" if self.plug is None else
-                f"{s.front_plug:g} mm inside the front end, rigid: sections centred on and square to the die "
-                f"centreline, frictionless"}
+                f"{s.front_plug:g} mm inside the front end, rigid, riding the die's centreline (its station "
+                f"solved from its balance), the front face tied to it, the wall over its length supported, "
+                f"frictionless"}
 
     def _leading_plug(self, die: Die, length: float):
-        """A rigid plug inside the front end, ``length`` mm long, carried by the wall in the
-        die's tight bore: over its length the tube's sections stay centred on the die's
-        centreline and square to it, frictionless. Centred: the inner wall there stays at
-        least r_i − clearance from the centreline (the die's penalty). Square: a penalty
-        ½ k (∂σ/∂θ / r)² per unit area of the inner wall, σ the centreline station of a
-        point (Die.station) and θ the angle about the blank's axis, with k = penalty · r_i²
-        (a ring point's offset r β from the normal plane of a section tilted by β costs the
-        die's penalty). Without it the free front end follows the bend by shearing its
-        sections, which stay nearly square to the entry axis, instead of turning them.
-        Returns the centring contact and the squaring residual term."""
+        """A rigid plug inside the front end, ``length`` mm long, riding the die's
+        centreline (:class:`fem.plug.LeadingPlug`): the front face is tied to it, so the
+        front section stays centred on and square to the centreline, and its station is
+        solved from its own balance. Over its length the inner wall is held at least
+        r_i − clearance from the centreline (the die's penalty, frictionless). Without a
+        plug the free front end follows the bend by shearing its sections, which stay
+        nearly square to the entry axis, instead of turning them.
+        Returns the plug and its support of the wall."""
         blank = self.setup.blank
         front = blank.start + blank.length
+        if front > die.centreline.straight_length + 1e-9:
+            raise ValueError(f"leading plug: the blank's front (x = {front:g} mm) must start in the die's "
+                             f"entry straight (x <= {die.centreline.straight_length:g} mm)")
         clearance = die.radius - blank.outer_radius
 
         def region(X):
             return ufl.conditional(ufl.ge(X[0], front - length), 1.0, 0.0)
         support = DieContact(self.solid, die, INNER, round_radius=blank.inner_radius,
                              inside_radius=blank.inner_radius - clearance, region=region)
-        s, X = self.solid, ufl.SpatialCoordinate(self.mesh)
-        r = ufl.sqrt(X[1] ** 2 + X[2] ** 2)
-        around = ufl.as_vector([0.0, -X[2] / r, X[1] / r])
-        tilt = ufl.dot(ufl.grad(die.station(X + s.u)), around)
-        k = die.penalty * blank.inner_radius ** 2
-        square = ufl.derivative(0.5 * k * region(X) * tilt ** 2 * self.ds_inner, s.u, s.v)
-        s.add_residual(square)
-        return support, square
+        plug = self.solid.unknown = LeadingPlug(self.solid, die.centreline, front, FRONT, die.penalty)
+        return plug, support
 
     def plug_reaction(self) -> np.ndarray:
-        """Force (3,) N of the leading plug on the tube (centring and squaring)."""
+        """Force (3,) N of the leading plug on the tube (the tie and the wall's support)."""
         if self.plug is None:
             return np.zeros(3)
-        return self.plug.reaction() - self.solid.resultant(self._square)
+        return self.plug.reaction() + self._plug_support.reaction()
 
     def _foundation(self, k: float):
         """Residual of the filler stiffness predictor: a Winkler foundation of k N/mm³ on the
@@ -147,63 +146,74 @@ class Tube:
     # --- loads ---------------------------------------------------------------------------
 
     def set_particle_forces(self, points: np.ndarray, forces: np.ndarray):
-        """Particle contact forces (k, 3) N at reference points (k, 3) mm, held fixed over
-        the next increment."""
-        self.solid.point_forces = nodal_forces(self.solid.V, points, forces)
+        """Particle contact forces (k, 3) N at reference points (k, 3) mm: the loads the
+        next ``advance`` ramps to."""
+        self.loads = nodal_forces(self.solid.V, points, forces)
 
     def set_wall_forces(self, triangle: np.ndarray, barycentric: np.ndarray, forces: np.ndarray):
-        """Forces (k, 3) N on inner-wall triangles at barycentric points, held fixed over
-        the next increment."""
-        self.solid.point_forces = self.wall.to_nodes(triangle, barycentric, forces)
+        """Forces (k, 3) N on inner-wall triangles at barycentric points: the loads the
+        next ``advance`` ramps to."""
+        self.loads = self.wall.to_nodes(triangle, barycentric, forces)
 
     def add_front_forces(self, centre: np.ndarray, force: np.ndarray, moment: np.ndarray):
         """A rigid plug's load on the front face: resultant ``force`` (3,) N and ``moment``
         (3,) N·mm about ``centre`` (3,) mm (deformed), spread over the face's nodes
-        (fem.transfer.plug_loads), added to the nodal forces of the next increment."""
+        (fem.transfer.plug_loads), added to the loads of the next ``advance``."""
         nodes = self._front
         x = self.X[nodes] + self.solid.u.x.array.reshape(-1, 3)[nodes]
-        self.solid.point_forces.reshape(-1, 3)[nodes] += plug_loads(x, centre, force, moment)
+        self.loads.reshape(-1, 3)[nodes] += plug_loads(x, centre, force, moment)
 
     def advance(self, stroke: float) -> Increment:
-        """Push the punch to ``stroke`` (mm). Each sub-step starts from the last sub-step's
-        displacement rate du/dstroke extrapolated (a tube flowing through the die moves
-        alike from step to step). A sub-step that fails is undone and halved, up to
-        max_cutbacks times in a row; after a success the step grows back (×1.5, up to the
-        whole remainder)."""
+        """Push the punch to ``stroke`` (mm) and bring the nodal loads from those the tube
+        carries to ``loads``, both in proportion over the sub-steps (a cutback also cuts
+        the change of the particles' forces; ``stroke`` may be the present one). Each
+        sub-step starts from the last sub-step's displacement rate du/dstroke
+        extrapolated (a tube flowing through the die moves alike from step to step). A
+        sub-step that fails is undone and halved, up to max_cutbacks times in a row;
+        after a success the step grows back (×1.5, up to the whole remainder)."""
         t0 = time.perf_counter()
         s = self.setup
         inc = Increment(self.stroke, False, 0, 0, 0, 0.0)
-        step, cuts = stroke - self.stroke, 0
-        reached = stroke - 1e-12 * max(1.0, abs(stroke))
-        while self.stroke < reached:
-            target = min(stroke, self.stroke + step)
+        s0, f0, f1 = self.stroke, self.solid.point_forces.copy(), self.loads.copy()
+        done, step, cuts = 0.0, 1.0, 0          # fraction of the increment reached, sub-step
+        while done < 1.0:
+            part = 1.0 if done + step > 1.0 - 1e-12 else done + step
+            target = s0 + part * (stroke - s0)
             self.solid.save()
-            for contact in (self.contact, self.plug):
+            for contact in (self.contact, self._plug_support):
                 if contact is not None:
                     contact.begin_increment()
             start = self.solid.u.x.array.copy()
             self.solid.u.x.array[:] += self._rate * (target - self.stroke)
+            if self.plug is not None:
+                station = self.plug.value
+                self.plug.set(station + self._plug_rate * (target - self.stroke))
             self._predicted.x.array[:] = self.solid.u.x.array
             self.punch.x.array[:] = target
+            self.solid.point_forces = f0 + part * (f1 - f0)
             report = self.solid.newton(rtol=s.newton_rtol, atol=s.newton_atol)
             inc.reports.append(report)
             inc.newton_iterations += report.iterations
             if report.converged:
                 self.solid.commit()
-                self._rate = (self.solid.u.x.array - start) / (target - self.stroke)
-                self.stroke = target
+                if target != self.stroke:
+                    self._rate = (self.solid.u.x.array - start) / (target - self.stroke)
+                    if self.plug is not None:
+                        self._plug_rate = (self.plug.value - station) / (target - self.stroke)
+                self.stroke, done = target, part
                 inc.substeps += 1
-                step = min(1.5 * step, stroke - self.stroke)
+                step = min(1.5 * step, 1.0 - done)
                 cuts = 0
                 continue
             self.solid.restore()
             self.punch.x.array[:] = self.stroke
+            self.solid.point_forces = f0 + done * (f1 - f0)
             cuts += 1
             inc.cutbacks += 1
             if cuts > s.max_cutbacks:
                 break
             step *= 0.5
-        inc.stroke, inc.converged = self.stroke, self.stroke >= reached
+        inc.stroke, inc.converged = self.stroke, done == 1.0
         inc.time_s = time.perf_counter() - t0
         return inc
 

@@ -214,7 +214,7 @@ class Die(Section):
     friction: float = Field(0.05, ge=0, le=1)
     penalty: float = Q("N/m^3", 1e13, gt=0, le=1e18)
     exit_length: float = Q("m", 0.05, ge=0, le=10.0)
-    leading_plug: float = Q("m", 0.0, ge=0, le=1.0)   # rigid plug in the front end: sections centred and square to the die (0: none)
+    leading_plug: float = Q("m", 0.0, ge=0, le=1.0)   # rigid plug in the front end, riding the die centreline (0: none)
 
 
 class Case(BaseModel):
@@ -325,3 +325,18 @@ def load_case(path: str | Path) -> Case:
     except tomllib.TOMLDecodeError as e:
         raise CaseError([f"{path}: not valid TOML: {e}"]) from None
     return parse_case(data)
+
+
+def dump_case(data: dict) -> str:
+    """A case dict (top-level values and one level of sections) as TOML text."""
+    def value(v) -> str:
+        if isinstance(v, bool):
+            return "true" if v else "false"
+        if isinstance(v, str):
+            return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        return repr(v)
+    lines = [f"{k} = {value(v)}" for k, v in data.items() if not isinstance(v, dict)]
+    for k, v in data.items():
+        if isinstance(v, dict):
+            lines += ["", f"[{k}]"] + [f"{kk} = {value(vv)}" for kk, vv in v.items()]
+    return "\n".join(lines) + "\n"

@@ -1,4 +1,4 @@
-"""Command line: ``python3 -m orchestrator {validate,run,compare,dem-script} ...``.
+"""Command line: ``python3 -m orchestrator {validate,run,compare,tradeoff,dem-script} ...``.
 
 Exit codes: 0 ok, 1 runtime failure, 2 bad input.
 """
@@ -34,6 +34,17 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--out", type=Path, default=Path("runs/compare.png"), help="PNG file (default runs/compare.png)")
     c.add_argument("--table", type=Path, default=None,
                    help="also a JSON table by accelerator mode: wall_time_s, forming_force_N (e.g. table.json)")
+    t = sub.add_parser("tradeoff", help="sweep settings of a case: wall time against error, Pareto plot",
+                       description="Run a case with settings varied one at a time around their finest "
+                                   "values (and all at their coarsest), measure wall time and the error "
+                                   "against the finest run; writes DIR/table.json and DIR/tradeoff.png.")
+    t.add_argument("case", type=Path, help="case file (TOML)")
+    t.add_argument("--vary", nargs="+", action="append", metavar=("KEY", "VALUE"), required=True,
+                   help="a setting (section.key) and its values, the finest first, "
+                        "e.g. --vary load.increments 8 4 2 (repeatable)")
+    t.add_argument("--set", nargs=2, action="append", default=[], metavar=("KEY", "VALUE"),
+                   help="a setting changed in every run of the sweep, e.g. --set load.stroke '7.85 mm'")
+    t.add_argument("--out", type=Path, default=None, help="output folder (default runs/tradeoff-<case name>)")
     d = sub.add_parser("dem-script", help="run a plain LIGGGHTS input deck through the binding",
                        description="Run an ordinary LIGGGHTS input file in-process through libliggghts, "
                                    "with the same screen and log output as the liggghts binary.")
@@ -85,6 +96,40 @@ def _supervise(args: list[str], logs: list[Path], out: Path | None) -> int:
     return {EXIT_OK: EXIT_OK, EXIT_BAD_INPUT: EXIT_BAD_INPUT}.get(code, EXIT_FAILED)
 
 
+def _setting(text: str):
+    """A --vary value: a TOML literal (number, boolean, quoted string), else the text as a string."""
+    import tomllib
+
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def _tradeoff(a) -> int:
+    from orchestrator.tradeoff import report, sweep
+
+    code = _validate(a.case)
+    if code != EXIT_OK:
+        return code
+    bad = [v[0] for v in a.vary if len(v) < 2]
+    if bad:
+        _report(f"--vary {bad[0]}: give the setting and at least one value, the finest first")
+        return EXIT_BAD_INPUT
+    out = a.out or Path("runs") / f"tradeoff-{a.case.stem}"
+    try:
+        rows = sweep(a.case, {v[0]: [_setting(x) for x in v[1:]] for v in a.vary}, out,
+                     fixed={k: _setting(v) for k, v in a.set})
+    except CaseError as e:
+        _report("\n".join(f"{a.case}: {m}" for m in e.messages))
+        return EXIT_BAD_INPUT
+    except RuntimeError as e:
+        _report(f"tradeoff: {e}")
+        return EXIT_FAILED
+    report(rows, out)
+    return EXIT_OK
+
+
 def main(argv=None) -> int:
     a = _parser().parse_args(argv)
     if a.cmd == "validate":
@@ -118,6 +163,8 @@ def main(argv=None) -> int:
                   f"{r['final_piston_force_N']:.4g} N ({100 * r['force_difference_vs_first']:+.2f} % vs the first)")
         print(f"wrote {a.out} and {a.out.with_suffix('.json')}")
         return EXIT_OK
+    if a.cmd == "tradeoff":
+        return _tradeoff(a)
     if not a.deck.is_file():
         _report(f"{a.deck}: no such LIGGGHTS input file")
         return EXIT_BAD_INPUT

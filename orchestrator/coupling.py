@@ -151,14 +151,13 @@ class BulgeScene(CoupledScene):
         """The tube under the wall forces of the relaxed filler."""
         t = time.perf_counter()
         force = self.load_tube(walls)
-        report = self.tube.solid.newton()
-        if not report.converged:
-            raise SceneError(f"FEM: Newton did not converge (residual {report.residual:.3g} N after "
-                             f"{report.iterations} iterations)")
-        self.tube.solid.commit()
+        inc = self.tube.advance(self.tube.stroke)
+        if not inc.converged:
+            raise SceneError(f"FEM: Newton did not converge ({inc.cutbacks} cutbacks; last residual "
+                             f"{inc.reports[-1].residual:.3g} N)")
         self.fem_time += time.perf_counter() - t
-        self.fem_iterations += report.iterations
-        return {"forces": force, "newton_iterations": report.iterations, "time_s": time.perf_counter() - t}
+        self.fem_iterations += inc.newton_iterations
+        return {"forces": force, "newton_iterations": inc.newton_iterations, "time_s": time.perf_counter() - t}
 
     def hoop_check(self) -> dict:
         """Mid-third of the tube: the mean radial displacement of its nodes (FEM) against

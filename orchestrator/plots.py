@@ -173,3 +173,27 @@ def plot_elbow(history: Path, plots: Path):
     fig.tight_layout()
     fig.savefig(plots / "shape.png", dpi=110)
     plt.close(fig)
+
+
+def plot_tradeoff(rows: list[dict], png: Path):
+    """Wall time against the error of each run of a sweep (orchestrator.tradeoff), one
+    panel per error; the Pareto front joined, the reference (error 0) at the bottom."""
+    keys = [k for k in ("force_error", "shape_error") if all(k in r for r in rows)]
+    fig, axes = plt.subplots(1, len(keys), figsize=(6.5 * len(keys), 5), squeeze=False)
+    names = {"force_error": "forming force at full stroke, relative error",
+             "shape_error": f"final {rows[0]['shape_name']}, {'relative' if rows[0]['shape_relative'] else 'absolute'} error"}
+    for ax, key in zip(axes[0], keys):
+        t = np.array([r["wall_time_s"] for r in rows]) / 60
+        e = np.array([r[key] for r in rows])
+        ax.scatter(t, e, color="tab:blue", zorder=3)
+        for r, ti, ei in zip(rows, t, e):
+            ax.annotate(r["label"], (ti, ei), fontsize=7, xytext=(4, 3), textcoords="offset points")
+        front = np.array([r[f"pareto_{key}"] for r in rows])
+        order = np.argsort(t[front])
+        ax.plot(t[front][order], e[front][order], "-", color="tab:red", label="Pareto front")
+        ax.set(xlabel="wall time (min)", ylabel=names[key], title=f"Speed against accuracy: {key.replace('_', ' ')}")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(png, dpi=110)
+    plt.close(fig)

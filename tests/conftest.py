@@ -33,25 +33,11 @@ def cli(*args, cwd=ROOT, env=None, timeout=600):
 
 
 def write_case(path: Path, data: dict) -> Path:
-    """Write a case dict as TOML (two levels: top keys and sections)."""
-    lines = []
-    for k, v in data.items():
-        if not isinstance(v, dict):
-            lines.append(f"{k} = {toml_value(v)}")
-    for k, v in data.items():
-        if isinstance(v, dict):
-            lines.append(f"[{k}]")
-            lines += [f"{kk} = {toml_value(vv)}" for kk, vv in v.items()]
-    path.write_text("\n".join(lines) + "\n")
+    """Write a case dict as TOML."""
+    from orchestrator.case import dump_case
+
+    path.write_text(dump_case(data))
     return path
-
-
-def toml_value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, str):
-        return '"' + v.replace('"', '\\"') + '"'
-    return repr(v)
 
 
 @pytest.fixture(scope="session")

@@ -35,7 +35,7 @@ def test_random_wall_forces_keep_force_and_moment():
     t, bary, on_wall = wall_loads(walls, 0, wall.points(), wall.triangles)
     np.testing.assert_allclose(bary, w, atol=1e-12)
     tube.set_wall_forces(t, bary, on_wall)
-    total, moment = totals(tube.solid.point_forces, tube.solid.V.tabulate_dof_coordinates())
+    total, moment = totals(tube.loads, tube.solid.V.tabulate_dof_coordinates())
     np.testing.assert_allclose(total, force.sum(axis=0), rtol=0, atol=1e-12 * np.abs(force).sum())
     expected = np.cross(point / MM, force).sum(axis=0)
     np.testing.assert_allclose(moment, expected, rtol=0, atol=1e-12 * np.abs(np.cross(point / MM, force)).sum())

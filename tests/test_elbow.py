@@ -75,11 +75,11 @@ def test_the_front_plug_load_keeps_force_and_moment(elbow):
     to the wall forces): the face nodes carry its resultant and its moment."""
     scene, _, _, (point, force), _ = elbow
     tube = scene.tube
-    tube.solid.point_forces[:] = 0
+    tube.loads[:] = 0
     centre = scene.frames(scene.wall_points())[0][-1] / MM
     moment = np.cross(point / MM - centre, force).sum(axis=0)
     tube.add_front_forces(centre, force.sum(axis=0), moment)
-    f = tube.solid.point_forces.reshape(-1, 3)
+    f = tube.loads.reshape(-1, 3)
     x = tube.X + tube.solid.u.x.array.reshape(-1, 3)
     assert np.abs(force.sum(axis=0)).max() > 1
     np.testing.assert_allclose(f.sum(axis=0), force.sum(axis=0), atol=1e-10 * np.abs(force).sum())

@@ -28,10 +28,8 @@ def pushed(tmp_path_factory):
     gap = 0.5 * P * ri ** 2 / (E * (ro ** 2 - ri ** 2)) * 2 * ro
     tube = Tube(TubeSetup(blank, ELASTIC, "linear_elastic", Die(Centreline(100.0), ro + gap, friction=0.05)))
     tube.solid.add_residual(P * ufl.dot(ufl.FacetNormal(tube.mesh), tube.solid.v) * tube.solid.ds(INNER))
-    pressed = tube.advance(0.0)
-    report = tube.solid.newton()
-    tube.solid.commit()
-    assert report.converged and pressed.converged
+    pressed = tube.advance(0.0)      # the pressure alone, at the punch's start
+    assert pressed.converged and pressed.newton_iterations > 0
     inc = tube.advance(0.01)
     return tube, inc, tmp_path_factory.mktemp("tube")
 
