@@ -330,7 +330,7 @@ class ElbowScene(CoupledScene):
         bar = tqdm(range(1, load.increments + 1), desc="elbow", unit="increment", disable=not self.root)
         for k in bar:
             row = self.solve_increment(k, step)
-            self.increments_done = k
+            self.increment_done(k)
             bar.set_postfix_str(f"stroke {row['stroke'] * 1e3:.1f} mm, forming force {row['piston_force']:.4g} N")
 
     def solve_increment(self, k: int, step: float) -> dict:

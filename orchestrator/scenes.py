@@ -249,7 +249,15 @@ class DemScene:
         load = self.case.load
         for k in range(1, load.increments + 1):
             self.solve_increment(k, load.stroke / load.increments)
-            self.increments_done = k
+            self.increment_done(k)
+
+    def increment_done(self, k: int):
+        """Count increment k as done and write summary.json as it stands (status "running"),
+        so a run that is killed (out of memory, say) keeps what it reached."""
+        self.increments_done = k
+        summary = self.summary("running")      # collective: every rank takes part
+        if self.root:
+            write_json(self.out / "summary.json", summary)
 
     def solve_increment(self, k: int, step: float) -> dict:
         """The piston advances by ``step`` (m), the filler relaxes, the state is recorded."""

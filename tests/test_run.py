@@ -147,3 +147,29 @@ def test_a_terminated_run_stops_its_solver_and_says_so(tmp_path):
     assert not os.path.exists(f"/proc/{worker}")
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert summary["status"] == "failed" and "signal 15" in summary["reason"]
+
+
+def test_a_killed_run_keeps_the_summary_of_its_last_increment(tmp_path):
+    """The solver process killed outright (as the kernel does when memory runs out) after
+    its first increment: summary.json still has what that increment reached, and the
+    failure."""
+    import signal
+
+    data = copy.deepcopy(SMALL_CASE)
+    data["scene"] = "compress"
+    data["dem"].update(max_settle_time="1 ms", settle_tolerance=1e-12)
+    data["load"] = {"stroke": "0.2 mm", "increments": 2, "piston_speed": "0.1 m/s", "relax_time": "0.5 ms"}
+    case = write_case(tmp_path / "two.toml", data)
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    front = subprocess.Popen([PYTHON, "-m", "orchestrator", "run", str(case), "--out", str(tmp_path / "out")],
+                             cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    for line in front.stdout:
+        if line.startswith("increment 2/2"):
+            break
+    worker = int(subprocess.run(["pgrep", "-P", str(front.pid)], capture_output=True, text=True).stdout.split()[0])
+    os.kill(worker, signal.SIGKILL)
+    _, err = front.communicate(timeout=60)
+    assert front.returncode == 1, err[-2000:]
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["status"] == "failed" and "signal 9" in summary["reason"], summary
+    assert summary["increments_done"] == 1 and summary["particles"] > 50, summary
