@@ -50,7 +50,7 @@ class LeadingPlug:
 
     def __init__(self, solid, line: Centreline, station: float, tag: int, penalty: float):
         mesh = solid.mesh
-        self.solid, self.line, self.start = solid, line, station
+        self.solid, self.line = solid, line
         self._constants = [fem.Constant(mesh, np.zeros(3)), fem.Constant(mesh, np.eye(3)),
                            fem.Constant(mesh, np.zeros(3)), fem.Constant(mesh, np.zeros((3, 3)))]
         c, Q, dc, dQ = self._constants

@@ -4,7 +4,8 @@ without the leading plug: does the front section turn with the die?
 For each stroke it prints the front ring's rotation (the normal of its best-fit plane,
 from the entry axis) beside the die's angle at the front ring's centre, how far that
 centre is off the die's centreline, the largest lag of any ring's rotation behind the
-die's angle at its centre, the punch force and the die's and the plug's reactions. Units mm, N, degrees. Writes runs/push-bend/results.json.
+die's angle at its centre, the punch force and the die's and the plug's reactions.
+Units mm, N, degrees. Writes runs/push-bend/results.json.
 """
 from __future__ import annotations
 

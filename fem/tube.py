@@ -3,8 +3,9 @@ the particles from inside. The FEM half of the coupling.
 
 Units: mm, N, MPa. Lifecycle: ``Tube(setup)`` → per increment ``set_wall_forces`` (or
 ``set_particle_forces``), ``advance(stroke)`` (the loads ramped, cutback inside),
-``forming_force``/``die_reaction``, ``write_inner_wall`` and ``write_fields``. The punch drives the rear end face along the
-entry axis (+x) by displacement control; its transverse motion is held.
+``forming_force``/``die_reaction``, ``write_inner_wall`` and ``write_fields``. The punch
+drives the rear end face along the entry axis (+x) by displacement control; its
+transverse motion is held.
 """
 from __future__ import annotations
 

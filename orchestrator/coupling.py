@@ -85,6 +85,21 @@ class CoupledScene(DemScene):
         self.loads, self.barycentric = (walls.point[on], force), bary   # what the FEM got (hoop_check, tests)
         return force
 
+    def advance_tube(self, stroke: float, t0: float) -> dict:
+        """The FEM increment to ``stroke`` (mm) under the loads set, begun at ``t0``
+        (perf_counter); its counts and time, or a SceneError with its last residuals."""
+        inc = self.tube.advance(stroke)
+        if not inc.converged:
+            last = inc.reports[-1] if inc.reports else None
+            history = "" if last is None else \
+                f"; last attempt's residuals (N): {', '.join(f'{r:.3g}' for r in last.history)}"
+            raise SceneError(f"FEM: the increment to stroke {stroke:.3f} mm did not converge "
+                             f"({inc.cutbacks} cutbacks, stopped at {inc.stroke:.3f} mm){history}")
+        dt = time.perf_counter() - t0
+        self.fem_time += dt
+        self.fem_iterations += inc.newton_iterations
+        return {"newton_iterations": inc.newton_iterations, "cutbacks": inc.cutbacks, "time_s": dt}
+
     def record_tube(self, k: int, fem: dict):
         self.tube.write_fields(self.xdmf, float(k))
         self.say(f"  FEM: {fem['newton_iterations']} Newton iterations, {fem['time_s']:.2f} s, "
@@ -151,13 +166,7 @@ class BulgeScene(CoupledScene):
         """The tube under the wall forces of the relaxed filler."""
         t = time.perf_counter()
         force = self.load_tube(walls)
-        inc = self.tube.advance(self.tube.stroke)
-        if not inc.converged:
-            raise SceneError(f"FEM: Newton did not converge ({inc.cutbacks} cutbacks; last residual "
-                             f"{inc.reports[-1].residual:.3g} N)")
-        self.fem_time += time.perf_counter() - t
-        self.fem_iterations += inc.newton_iterations
-        return {"forces": force, "newton_iterations": inc.newton_iterations, "time_s": time.perf_counter() - t}
+        return {"forces": force, **self.advance_tube(self.tube.stroke, t)}
 
     def hoop_check(self) -> dict:
         """Mid-third of the tube: the mean radial displacement of its nodes (FEM) against
@@ -349,18 +358,7 @@ class ElbowScene(CoupledScene):
         t = time.perf_counter()
         force = self.load_tube(self.walls)
         self.load_front_plug(self.walls)
-        inc = self.tube.advance(stroke / MM)
-        if not inc.converged:
-            last = inc.reports[-1] if inc.reports else None
-            history = "" if last is None else \
-                f"; last attempt's residuals (N): {', '.join(f'{r:.3g}' for r in last.history)}"
-            raise SceneError(f"FEM: the increment to stroke {stroke * 1e3:.3f} mm did not converge "
-                             f"({inc.cutbacks} cutbacks, stopped at {inc.stroke:.3f} mm){history}")
-        dt = time.perf_counter() - t
-        self.fem_time += dt
-        self.fem_iterations += inc.newton_iterations
-        return {"forces": force, "newton_iterations": inc.newton_iterations, "cutbacks": inc.cutbacks,
-                "time_s": dt}
+        return {"forces": force, **self.advance_tube(stroke / MM, t)}
 
     def load_front_plug(self, walls):
         """The filler's force on the front plug onto the front face's nodes (rigid plug)."""
