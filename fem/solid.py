@@ -32,7 +32,6 @@ from petsc4py import PETSc
 from fem.material import State, Steel, tangent, update
 
 QUADRATURE_DEGREE = 4       # 3 × 3 × 3 Gauss points per hex: full integration of Q2
-OVERSHOOT = 1e4             # a full Newton step may raise ‖R‖ up to this × the first residual, once in a row
 
 
 @dataclass
@@ -181,8 +180,8 @@ class Solid:
         """Solve R(u) = 0 from the present u. Converged when ‖R‖ ≤ max(atol, rtol·ref),
         ref = max(‖R‖ at the first iteration, ``scale``); atol stays above the residual
         floor of the assembly (~1e-8 N, see the facts note). Backtracking halves the
-        step while ‖R‖ does not decrease; a full step may raise it once in a row (below
-        OVERSHOOT × the first residual). Gives up when the last ``stall`` iterations did
+        step while ‖R‖ does not decrease; where no halving decreases it, the full step
+        is taken, not twice in a row. Gives up when the last ``stall`` iterations did
         not halve the smallest ‖R‖ reached before them (contacts cycling: a smaller
         load step does better than more iterations)."""
         t0 = time.perf_counter()
@@ -209,8 +208,12 @@ class Solid:
                 break
             start = self.u.x.array.copy()
             s0 = None if self.unknown is None else self.unknown.value
-            step = 1.0
-            for _ in range(halvings + 1):
+            # Backtracking; where no halving decreases ‖R‖ the direction is no descent
+            # (a penalty contact that the step closes overshoots, and the next full
+            # step sets it right where halving would crawl), so the full step is taken.
+            steps = [0.5 ** k for k in range(halvings + 1)]
+            steps += [1.0] if not overshot else []
+            for step in steps:
                 self.u.x.array[:] = start
                 self.u.vector.axpy(-step, dx)
                 if s0 is not None:
@@ -219,14 +222,10 @@ class Solid:
                 self.update_stress(with_tangent=False)
                 b_new = self._residual()
                 new = self._free_norm(b_new)
-                # A full step may raise ‖R‖ once in a row (a contact overshot by the step
-                # that closes it is set right by the next, where halving would crawl).
-                overshoot = step == 1.0 and not overshot and new < OVERSHOOT * report.reference
-                if np.isfinite(new) and (new < norm or overshoot or step < 0.5 ** halvings):
-                    overshot = overshoot and not new < norm
+                if np.isfinite(new) and new < norm:
                     break
-                step *= 0.5
                 report.halvings += 1
+            overshot = not (np.isfinite(new) and new < norm)
             report.iterations += 1
             if not np.isfinite(new):
                 break

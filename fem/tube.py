@@ -69,8 +69,12 @@ class Tube:
         self.wall = InnerWall(self.solid.V, self.facets)
         self.loads = np.zeros_like(self.solid.u.x.array)   # N, nodal: the particles' forces for the next advance
         self._predicted = fem.Function(self.solid.V)
-        self._rate = np.zeros_like(self.solid.u.x.array)   # predictor: du/dstroke of the last sub-step
-        self._plug_rate = 0.0                                 # and the plug's ds/dstroke
+        # Predictor: du/dstroke of the last sub-step and the plug's ds/dstroke; before the
+        # first, the whole tube fed rigidly along the entry axis.
+        self._rate = np.zeros_like(self.solid.u.x.array)
+        self._rate.reshape(-1, 3)[:, 0] = 1.0
+        self._plug_rate = 1.0
+        self._substep = None                                  # mm: the last converged sub-step's stroke
         self._foundation_term = None
         if setup.foundation > 0:
             self._foundation_term = self._foundation(setup.foundation)
@@ -169,14 +173,18 @@ class Tube:
         carries to ``loads``, both in proportion over the sub-steps (a cutback also cuts
         the change of the particles' forces; ``stroke`` may be the present one). Each
         sub-step starts from the last sub-step's displacement rate du/dstroke
-        extrapolated (a tube flowing through the die moves alike from step to step). A
-        sub-step that fails is undone and halved, up to max_cutbacks times in a row;
-        after a success the step grows back (×1.5, up to the whole remainder)."""
+        extrapolated (a tube flowing through the die moves alike from step to step). The
+        first sub-step is 1.5 × the last converged one (from the last advance, as in
+        ABAQUS), at most the whole increment. A sub-step that fails is undone and
+        halved, up to max_cutbacks times in a row; after a success the step grows back
+        (×1.5, up to the whole remainder)."""
         t0 = time.perf_counter()
         s = self.setup
         inc = Increment(self.stroke, False, 0, 0, 0, 0.0)
         s0, f0, f1 = self.stroke, self.solid.point_forces.copy(), self.loads.copy()
-        done, step, cuts = 0.0, 1.0, 0          # fraction of the increment reached, sub-step
+        span = abs(stroke - s0)
+        step = 1.0 if span == 0 or self._substep is None else min(1.0, 1.5 * self._substep / span)
+        done, cuts = 0.0, 0                      # fraction of the increment reached, cutbacks in a row
         while done < 1.0:
             part = 1.0 if done + step > 1.0 - 1e-12 else done + step
             target = s0 + part * (stroke - s0)
@@ -198,6 +206,7 @@ class Tube:
             if report.converged:
                 self.solid.commit()
                 if target != self.stroke:
+                    self._substep = abs(target - self.stroke)
                     self._rate = (self.solid.u.x.array - start) / (target - self.stroke)
                     if self.plug is not None:
                         self._plug_rate = (self.plug.value - station) / (target - self.stroke)
