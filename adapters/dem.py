@@ -41,6 +41,21 @@ WALL_COLUMNS = {"point": slice(0, 3), "x": slice(3, 6), "mesh": 6, "triangle": 7
                 "force_tangential": slice(15, 18), "overlap": 18}
 WALL_NCOLS = 19
 
+# LIGGGHTS atom types (ligghts_inputs/setup.in): the balls, the walls, and the
+# frictionless symmetry plane of a half model (the wall named SYMMETRY_WALL).
+BALL, WALL, SYMMETRY = 1, 2, 3
+SYMMETRY_WALL = "symmetry"
+
+
+def type_matrix(ball: float, wall: float, symmetry: float | None = None) -> str:
+    """A contact property by type pair, as ``peratomtypepair`` wants it: "3" and the
+    row-major 3 × 3 values. ``ball`` between balls, ``wall`` between a ball and a wall,
+    ``symmetry`` between a ball and the symmetry plane (default ``wall``); pairs
+    without a ball never touch and take ``wall``."""
+    s = wall if symmetry is None else symmetry
+    values = [ball, wall, s, wall, wall, wall, s, wall, wall]
+    return "3 " + " ".join(repr(float(v)) for v in values)
+
 
 class DeckTemplate(Template):
     """LIGGGHTS input templates use ``@{name}``: ``${name}`` is LIGGGHTS' own syntax."""
@@ -113,7 +128,8 @@ class Dem:
     """LIGGGHTS with named wall meshes and contact-list access.
 
     ``walls`` maps a wall name to its STL path; the wall's mesh index in
-    ``compute wall/gran/local`` is its position in that order.
+    ``compute wall/gran/local`` is its position in that order. The wall named
+    SYMMETRY_WALL has atom type SYMMETRY, every other one WALL.
     """
 
     PAIR, WALL = "cpl", "cwl"
@@ -147,8 +163,8 @@ class Dem:
         """
         self._drop_walls()
         self.walls = {k: Path(v) for k, v in walls.items()}
-        lines = [f"fix wall_{k} all mesh/surface/stress file {p} type 1 stress on"
-                 for k, p in self.walls.items()]
+        lines = [f"fix wall_{k} all mesh/surface/stress file {p} type {SYMMETRY if k == SYMMETRY_WALL else WALL} "
+                 f"stress on" for k, p in self.walls.items()]
         lines.append(f"fix walls all wall/gran {self.wall_model} mesh n_meshes {len(self.walls)} "
                      f"meshes {' '.join('wall_' + k for k in self.walls)} {self.wall_keywords}")
         self.lmp.commands("\n".join(lines))

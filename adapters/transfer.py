@@ -47,15 +47,16 @@ def wall_loads(walls: WallContacts, mesh_index: int, points_mm: np.ndarray, tria
     return tri, barycentric(walls.point[on] / MM, corners), -walls.force[on]
 
 
-def ring_layout(reference: np.ndarray) -> np.ndarray:
+def ring_layout(reference: np.ndarray, half: bool = False) -> np.ndarray:
     """The wall nodes of a straight blank (axis x) as rings: indices (stations, around)
-    into ``reference`` (n, 3), stations by increasing x, each ring by angle about x."""
+    into ``reference`` (n, 3), stations by increasing x, each ring by angle about x from
+    +y (``half``: the z >= 0 half, angles 0 to π, the cut's nodes at both ends)."""
     x = np.round(reference[:, 0], 9)
     stations = np.unique(x)
     rings = [np.flatnonzero(x == s) for s in stations]
     if len({len(r) for r in rings}) != 1:
         raise ValueError("wall nodes do not form rings of equal size")
-    angle = np.arctan2(reference[:, 2], reference[:, 1])
+    angle = np.arctan2(np.abs(reference[:, 2]) if half else reference[:, 2], reference[:, 1])
     return np.array([r[np.argsort(angle[r])] for r in rings])
 
 

@@ -157,14 +157,28 @@ def tube_wall(radius: float, line: Centreline, segments: int) -> TriMesh:
     return mesh.oriented(line.axis_point(mesh.centroids()))
 
 
-def disc(radius: float, centre: np.ndarray, normal: np.ndarray, segments: int) -> TriMesh:
-    """A flat disc (end cap or punch face) with ``segments`` edges around; normal as given."""
+def disc(radius: float, centre: np.ndarray, normal: np.ndarray, segments: int, half: bool = False) -> TriMesh:
+    """A flat disc (end cap or punch face) with ``segments`` edges around; normal as given.
+    ``half``: only its z >= 0 half (``segments`` / 2 edges on the arc), for a half model
+    cut on z = 0; the normal must then lie in that plane."""
     _session()
     try:
         occ = gmsh.model.occ
-        c = _circle_at_origin(radius)
-        gmsh.model.mesh.setTransfiniteCurve(c, segments + 1)
-        occ.addPlaneSurface([occ.addCurveLoop([c])])
+        if half:
+            # The arc from +y over +z to −y in the plane x = 0 (after the rotation about y).
+            arc = occ.addCircle(0, 0, 0, radius, angle1=math.pi / 2, angle2=3 * math.pi / 2)
+            occ.rotate([(1, arc)], 0, 0, 0, 0, 1, 0, math.pi / 2)
+            occ.synchronize()
+            ends = [tag for _, tag in gmsh.model.getBoundary([(1, arc)])]
+            cut = occ.addLine(ends[1], ends[0])
+            occ.synchronize()
+            gmsh.model.mesh.setTransfiniteCurve(arc, segments // 2 + 1)
+            loop = occ.addCurveLoop([arc, cut])
+        else:
+            c = _circle_at_origin(radius)
+            gmsh.model.mesh.setTransfiniteCurve(c, segments + 1)
+            loop = occ.addCurveLoop([c])
+        occ.addPlaneSurface([loop])
         occ.synchronize()
         gmsh.option.setNumber("Mesh.MeshSizeMax", 2 * math.pi * radius / segments)
         gmsh.model.mesh.generate(2)
@@ -172,10 +186,24 @@ def disc(radius: float, centre: np.ndarray, normal: np.ndarray, segments: int) -
     finally:
         gmsh.finalize()
     normal = np.asarray(normal, float) / np.linalg.norm(normal)
+    if half and abs(normal[2]) > 1e-12:
+        raise ValueError(f"disc: the normal {normal.tolist()} of a half disc must lie in the plane z = 0")
     rot = _rotation_from_x(normal)
     points = mesh.points @ rot.T + np.asarray(centre, float)
     m = TriMesh(points, mesh.triangles)
     return m.oriented(m.centroids() + normal)
+
+
+def plane(lo: tuple[float, float], hi: tuple[float, float], cell: float) -> TriMesh:
+    """The rectangle lo <= (x, y) <= hi of the plane z = 0 in squares of about ``cell``,
+    two triangles each, normal +z (the symmetry wall of a half model)."""
+    nx, ny = (max(1, math.ceil((h - l) / cell)) for l, h in zip(lo, hi))
+    gx, gy = np.meshgrid(np.linspace(lo[0], hi[0], nx + 1), np.linspace(lo[1], hi[1], ny + 1), indexing="ij")
+    points = np.c_[gx.ravel(), gy.ravel(), np.zeros(gx.size)]
+    k = (np.arange(nx)[:, None] * (ny + 1) + np.arange(ny)[None, :]).ravel()
+    triangles = np.r_[np.c_[k, k + ny + 1, k + ny + 2], np.c_[k, k + ny + 2, k + 1]]
+    m = TriMesh(points, triangles)
+    return m.oriented(m.centroids() + [0.0, 0.0, 1.0])
 
 
 def _rotation_from_x(n: np.ndarray) -> np.ndarray:

@@ -37,7 +37,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from adapters.dem import Dem, PairContacts, WallContacts, unbalanced_ratio
+from adapters.dem import SYMMETRY_WALL, Dem, PairContacts, WallContacts, unbalanced_ratio
 from orchestrator.equilibrium import EquilibriumError, LinearSolver, Settings, Solution, solve
 from orchestrator.network import Network, network_from_contacts
 
@@ -62,6 +62,13 @@ class Material:
     kt: float
     friction: float
     wall_friction: float
+
+    def walls(self, mesh: np.ndarray, symmetry: int | None) -> tuple[np.ndarray, np.ndarray]:
+        """Stiffness factor and friction of wall contacts on meshes ``mesh`` (k,), where
+        mesh ``symmetry`` (None: none) is a half model's symmetry plane: the ball's
+        mirror image, 2 kn and 2 kt, frictionless."""
+        on = mesh == (-1 if symmetry is None else symmetry)
+        return np.where(on, 2.0, 1.0), np.where(on, 0.0, self.wall_friction)
 
 
 @dataclass
@@ -149,12 +156,14 @@ class Accelerator:
         pairs, walls = dem.contacts()
         x, force, torque, radius = dem.positions(), dem.net_forces(), dem.torques(), dem.radii()
         near_pairs, near_walls = self.near_contacts(radius, pairs, walls)
+        symmetry = dem.wall_index(SYMMETRY_WALL) if SYMMETRY_WALL in dem.walls else None
+        stiffness, wall_friction = mat.walls(np.r_[walls.mesh, near_walls[3]], symmetry)
         net = network_from_contacts(
             radius, x, np.r_[np.c_[pairs.i, pairs.j], near_pairs[0]] - 1, np.r_[pairs.overlap, near_pairs[1]],
             np.r_[walls.particle, near_walls[0]] - 1, np.r_[walls.point, near_walls[1]],
-            np.r_[walls.overlap, near_walls[2]], mat.kn, mat.kt, mat.friction, mat.wall_friction,
+            np.r_[walls.overlap, near_walls[2]], mat.kn, mat.kt, mat.friction, wall_friction,
             np.r_[pairs.force_tangential, np.zeros((len(near_pairs[1]), 3))],
-            np.r_[walls.force_tangential, np.zeros((len(near_walls[2]), 3))])
+            np.r_[walls.force_tangential, np.zeros((len(near_walls[2]), 3))], stiffness)
         return Pulled(x, force, torque, net, contact_keys(pairs, walls),
                       unbalanced_ratio(force, [pairs.force, walls.force]))
 
@@ -164,7 +173,7 @@ class Accelerator:
         LIGGGHTS lists touching contacts only; its lists with every radius grown by
         NEAR_SKIN·R (then put back) give the near ones, facet edges and vertices
         included. Returns ((ids (k, 2), overlap (k,)), (particle ids, wall point (k, 3),
-        overlap)), overlaps at the true radii (negative: open)."""
+        overlap, mesh index)), overlaps at the true radii (negative: open)."""
         dem = self.dem
         dem.set_radii(radius * (1 + NEAR_SKIN))
         try:
@@ -177,7 +186,7 @@ class Accelerator:
         new = _absent(_facet_keys(grown_walls), _facet_keys(walls))
         p = grown_walls.particle[new]
         wall_gap = grown_walls.overlap[new] - NEAR_SKIN * radius[p - 1]
-        return (np.c_[i, j], pair_gap), (p, grown_walls.point[new].reshape(-1, 3), wall_gap)
+        return (np.c_[i, j], pair_gap), (p, grown_walls.point[new].reshape(-1, 3), wall_gap, grown_walls.mesh[new])
 
     def push(self, state: Pulled, sol: Solution):
         """Move the particles by the solution (see the module docstring on history)."""

@@ -157,6 +157,8 @@ class Dem(Section):
     max_settle_time: float = Q("s", 0.1, gt=0, le=100)
     check_every: int = Field(2000, ge=10, le=10_000_000)
     seed: int = Field(15485863, ge=10001, le=2**31 - 1)
+    mirrored_fill: bool = Field(False, description="full model: the packing's z < 0 half mirrors its z > 0 half "
+                                                   "(to compare with the half model)")
 
 
 class Load(Section):
@@ -222,6 +224,7 @@ class Case(BaseModel):
         extra = "forbid"
 
     scene: Literal["settle", "compress", "bulge", "elbow"]
+    symmetry: Literal["full", "half"] = "full"   # "half": the z >= 0 half, cut on the bend plane (symmetry walls)
     tube: Tube
     particles: Particles
     dem: Dem = Dem()
@@ -257,6 +260,10 @@ class Case(BaseModel):
         if v["scene"] == "elbow" and (tube.bend_angle <= 0 or tube.bend_radius <= 0):
             raise ValueError("tube.bend_angle and tube.bend_radius: the elbow scene needs a bend "
                              "(bend_angle in (0, 180 deg], bend_radius > outer_diameter / 2)")
+        if v["symmetry"] == "half":
+            if v["scene"] not in ("bulge", "elbow"):
+                raise ValueError(f"symmetry = \"half\": for the coupled scenes (bulge, elbow), not {v['scene']}; "
+                                 "use symmetry = \"full\"")
         if v["scene"] != "elbow" and tube.bend_angle > 0:
             raise ValueError(f"tube.bend_angle > 0: the {v['scene']} scene needs a straight tube (bend_angle = 0)")
         return v
@@ -268,11 +275,21 @@ class Case(BaseModel):
         return self.dem.timestep_fraction * self.particles.critical_timestep()
 
     @property
+    def mirror(self) -> int:
+        """Copies of the modelled part that make the whole: 2 for a half model, else 1."""
+        return 2 if self.symmetry == "half" else 1
+
+    @property
     def particle_count(self) -> int:
+        """Balls in the modelled part: a half model holds half the filler, a mirrored
+        fill twice a half model's."""
         if self.particles.count is not None:
             return self.particles.count
-        volume = math.pi * self.tube.bore_radius ** 2 * self.tube.straight_length
-        return max(1, round(self.particles.fill_fraction * volume / (math.pi * self.particles.diameter ** 3 / 6)))
+        mirrored = self.symmetry == "full" and self.dem.mirrored_fill
+        halves = 2 if mirrored else self.mirror
+        volume = math.pi * self.tube.bore_radius ** 2 * self.tube.straight_length / halves
+        n = max(1, round(self.particles.fill_fraction * volume / (math.pi * self.particles.diameter ** 3 / 6)))
+        return 2 * n if mirrored else n
 
 
 def _field_unit(loc: list[str]) -> str | None:

@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 from dolfinx import io
 
+from adapters.dem import SYMMETRY_WALL
 from adapters.transfer import MM, ring_layout, section_frames, transport, wall_loads, wall_mesh
 from fem.die import Die
 from fem.material import Steel, choose_model
@@ -49,7 +50,7 @@ class CoupledScene(DemScene):
         f, tube = self.case.fem, self.case.tube
         along = f.along or max(1, round(tube.straight_length / (math.pi * tube.outer_diameter / f.around)))
         return Blank(tube.outer_diameter / 2 / MM, tube.wall_thickness / MM, tube.straight_length / MM,
-                     around=f.around, along=along)
+                     around=f.around, along=along, half=self.case.symmetry == "half")
 
     def steel(self) -> Steel:
         f = self.case.fem
@@ -179,7 +180,8 @@ class BulgeScene(CoupledScene):
         point, force = self.loads
         band = (point[:, 0] > lo) & (point[:, 0] < hi)
         radial = point[band, 1:] / np.linalg.norm(point[band, 1:], axis=1, keepdims=True)
-        pressure = np.einsum("ij,ij->i", force[band, 1:], radial).sum() / (2 * math.pi * tube.bore_radius * (hi - lo))
+        bore_area = 2 * math.pi / case.mirror * tube.bore_radius * (hi - lo)     # of the modelled part
+        pressure = np.einsum("ij,ij->i", force[band, 1:], radial).sum() / bore_area
         x = self.tube.X * MM
         u = self.tube.solid.u.x.array.reshape(-1, 3) * MM
         r = np.hypot(x[:, 1], x[:, 2])
@@ -257,32 +259,51 @@ class ElbowScene(CoupledScene):
 
     @cached_property
     def rings(self) -> np.ndarray:
-        """The inner wall's nodes as rings (stations, around), see ring_layout."""
-        return ring_layout(self.tube.wall.points())
+        """The inner wall's nodes as rings (stations, around), see ring_layout; a half
+        model's rings are half rings, angles 0 to π."""
+        return ring_layout(self.tube.wall.points(), half=self.case.symmetry == "half")
+
+    def ring_points(self, points: np.ndarray) -> np.ndarray:
+        """Whole rings (stations, around, 3) of the wall nodes ``points`` (n, 3), in
+        angle order from +y: a half model's half rings completed by their mirror images
+        in z = 0 (the cut's nodes once)."""
+        rings = points[self.rings]
+        if self.case.symmetry == "full":
+            return rings
+        return np.concatenate([rings, rings[:, -2:0:-1] * [1.0, 1.0, -1.0]], axis=1)
 
     @cached_property
     def ring_angle(self) -> np.ndarray:
-        """Angle of each ring position about the blank's axis (rad; 0 is +y, the bend's inside)."""
-        first = self.tube.wall.points()[self.rings[0]]
+        """Angle of each position of :meth:`ring_points` about the blank's axis (rad; 0 is
+        +y, the bend's inside)."""
+        first = self.ring_points(self.tube.wall.points())[0]
         return np.arctan2(first[:, 2], first[:, 1])
 
     def frames(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Section centres (m) and frames of the wall nodes ``points`` (mm)."""
-        c, R = section_frames(points[self.rings], self.ring_angle)
+        c, R = section_frames(self.ring_points(points), self.ring_angle)
         return c * MM, R
+
+    def whole(self, force: np.ndarray) -> np.ndarray:
+        """A force (3,) on the modelled part as the whole tube's: a half model's x and y
+        doubled and z (the mirror half's opposite) dropped."""
+        return force * ([2.0, 2.0, 0.0] if self.case.symmetry == "half" else 1.0)
 
     def write_walls(self, piston_at: float | None = None, points: np.ndarray | None = None) -> dict[str, Path]:
         """The FEM inner wall (``points`` in mm, default now) and the two plugs: discs
         at the end rings' centres, across their sections."""
         points = self.wall_points() if points is None else points
+        half = self.case.symmetry == "half"
         if self.plugs is None:
             n, ri = self.case.tube.wall_segments, self.case.tube.bore_radius
-            self.plugs = disc(ri, [0, 0, 0], [1, 0, 0], n), disc(ri, [0, 0, 0], [-1, 0, 0], n)
+            self.plugs = disc(ri, [0, 0, 0], [1, 0, 0], n, half), disc(ri, [0, 0, 0], [-1, 0, 0], n, half)
         c, R = self.frames(points)
         meshes = {"tube": wall_mesh(points, self.tube.wall.triangles),
                   "punch": TriMesh(c[0] + self.plug_offset * R[0][:, 0] + self.plugs[0].points @ R[0].T,
                                    self.plugs[0].triangles),
                   "front": TriMesh(c[-1] + self.plugs[1].points @ R[-1].T, self.plugs[1].triangles)}
+        if half:
+            meshes[SYMMETRY_WALL] = self.symmetry_plane()
         return self.write_meshes(meshes)
 
     # --- lifecycle --------------------------------------------------------------------
@@ -324,12 +345,12 @@ class ElbowScene(CoupledScene):
         self.precompression = {"offset_m": self.plug_offset, "force_N": force, "target_N": target}
 
     def punch_push(self, walls) -> float:
-        """The punch face's force on the filler along the punch axis (N)."""
-        return -self.dem.wall_force("punch", walls)[0]
+        """The punch face's force on the filler along the punch axis (N, whole tube)."""
+        return -self.whole(self.dem.wall_force("punch", walls))[0]
 
     def filler_weight(self) -> float:
         p = self.case.particles
-        return self.dem.lmp.natoms * p.mass * 9.81
+        return self.case.mirror * self.dem.lmp.natoms * p.mass * 9.81
 
     def solve_increments(self):
         from tqdm import tqdm
@@ -397,10 +418,10 @@ class ElbowScene(CoupledScene):
         wall is undisturbed). Wrinkling indicator: the largest second difference of that
         distance over the rings in the bend (mm)."""
         points, reference = self.wall_points(), self.tube.wall.points()
-        half = self.rings.shape[1] // 2
+        half = len(self.ring_angle) // 2
 
         def diameters(p):
-            rings = p[self.rings]
+            rings = self.ring_points(p)
             return np.linalg.norm(rings[:, :half] - rings[:, half:], axis=2)
         relative = diameters(points) / diameters(reference)
         pairs, thickness = self.tube.wall_thickness()
@@ -410,7 +431,7 @@ class ElbowScene(CoupledScene):
         ring_of_pair = node_ring[pairs[:, 0]]
         t_min = np.array([ratio[ring_of_pair == r].min() for r in range(len(self.rings))])
         t_max = np.array([ratio[ring_of_pair == r].max() for r in range(len(self.rings))])
-        inner = points[self.rings[:, np.argmin(np.abs(self.ring_angle))]]   # angle 0: +y, the bend's inside
+        inner = self.ring_points(points)[:, np.argmin(np.abs(self.ring_angle))]   # angle 0: +y, the bend's inside
         distance = self.tube.setup.die.distance_numpy(inner)
         in_bend = (inner[:, 0] > self.line.straight_length)[1:-1]
         second = np.abs(distance[1:-1] - 0.5 * (distance[:-2] + distance[2:]))
@@ -427,17 +448,17 @@ class ElbowScene(CoupledScene):
     def record_elbow(self, k: int, stroke: float, state: dict, fem: dict) -> dict:
         walls = state["walls"]
         filler_push = self.punch_push(walls)
-        tube_punch = self.tube.forming_force()
+        tube_punch = self.case.mirror * self.tube.forming_force()
         forming = tube_punch + filler_push
         shape = self.shape()
-        die = self.tube.die_reaction()
-        foundation = self.tube.foundation_force()
+        die = self.whole(self.tube.die_reaction())
+        foundation = self.whole(self.tube.foundation_force())
         on = walls.mesh == self.dem.wall_index("tube")
         row = {"stroke": stroke, "piston_force": forming, "tube_punch_force": tube_punch,
                "filler_punch_force": filler_push, "die_reaction": die,
-               "leading_plug_force": self.tube.plug_reaction(),
+               "leading_plug_force": self.whole(self.tube.plug_reaction()),
                "foundation_force": np.linalg.norm(foundation),
-               "wall_force": np.linalg.norm(walls.force[on].sum(axis=0)),
+               "wall_force": np.linalg.norm(self.whole(walls.force[on].sum(axis=0))),
                "bend_angle_deg": self.bend_angle(), "max_ovality": shape["ovality"].max(),
                "min_thickness_ratio": shape["thickness_min"].min(),
                "max_thickness_ratio": shape["thickness_max"].max(), "wrinkle_mm": shape["wrinkle_mm"],
@@ -502,7 +523,6 @@ class ElbowScene(CoupledScene):
             "none" if case.fem.filler_stiffness == 0 else
             f"{case.fem.filler_stiffness:g} N/m^3 Winkler foundation against the wall's normal motion away from "
             "the step's predicted state (fem.tube.Tube._foundation); its force is in history foundation_force")
-        out["model"]["half_model"] = "no (full tube and full filler)"
         out["wall_updates"] = getattr(self, "follow_updates", 0)
         out["precompression"] = getattr(self, "precompression", None)
         row = getattr(self, "last_row", None)

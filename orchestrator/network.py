@@ -132,10 +132,12 @@ def skew(v: np.ndarray) -> np.ndarray:
 
 def network_from_contacts(radius: np.ndarray, x: np.ndarray, pair_ab: np.ndarray, pair_overlap: np.ndarray,
                           wall_particle: np.ndarray, wall_point: np.ndarray, wall_overlap: np.ndarray,
-                          kn: float, kt: float, friction: float = 0.0, wall_friction: float = 0.0,
+                          kn: float, kt: float, friction: float = 0.0, wall_friction=0.0,
                           pair_tangential: np.ndarray | None = None,
-                          wall_tangential: np.ndarray | None = None) -> Network:
+                          wall_tangential: np.ndarray | None = None, wall_stiffness=1.0) -> Network:
     """A :class:`Network` from contact lists (indices 0 … n−1, positions x (n, 3)).
+    ``wall_friction`` and ``wall_stiffness`` (the factor on kn and kt) are one value or
+    one per wall contact.
 
     Pair normals are the centre-to-centre directions (eq. 2.5), wall normals point from
     the centre to the wall contact point (eq. 2.6). A contact whose branch is shorter
@@ -154,9 +156,11 @@ def network_from_contacts(radius: np.ndarray, x: np.ndarray, pair_ab: np.ndarray
     m = len(a)
     tangential = np.concatenate([np.zeros((len(pair_ab), 3)) if pair_tangential is None else pair_tangential,
                                  np.zeros((len(wall_particle), 3)) if wall_tangential is None else wall_tangential])
-    mu = np.concatenate([np.full(len(pair_ab), friction), np.full(len(wall_particle), wall_friction)])
+    walls = len(wall_particle)
+    mu = np.concatenate([np.full(len(pair_ab), friction), np.broadcast_to(wall_friction, walls)])
+    scale = np.concatenate([np.ones(len(pair_ab)), np.broadcast_to(wall_stiffness, walls)])
     normal = branch[ok] / length[ok, None]
     return Network(radius=np.asarray(radius, dtype=float), a=a[ok], b=b[ok], normal=normal,
                    overlap=np.concatenate([pair_overlap, wall_overlap])[ok],
-                   kn=np.full(m, float(kn))[ok], kt=np.full(m, float(kt))[ok],
+                   kn=(float(kn) * scale)[ok], kt=(float(kt) * scale)[ok],
                    tangential_force=tangential[ok], friction=mu[ok], undefined=undefined, branch=branch[ok])

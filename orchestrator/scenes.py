@@ -14,9 +14,9 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
-from adapters.dem import Dem, WallContacts, unbalanced_ratio
+from adapters.dem import SYMMETRY_WALL, Dem, WallContacts, type_matrix, unbalanced_ratio
 from adapters.liggghts import Liggghts
-from meshes.tube import Centreline, TriMesh, disc, tube_wall
+from meshes.tube import Centreline, TriMesh, disc, plane, tube_wall
 from orchestrator.accelerator import Accelerator, AcceleratorSettings, Material
 from orchestrator.case import Case
 from orchestrator.output import History, write_json
@@ -35,6 +35,16 @@ ACCELERATOR_MODELS = {
 }
 
 
+SYMMETRY_MODELS = {
+    "full": "full model",
+    "half": "half model: the z >= 0 half, cut on the plane z = 0 (the bend plane; the bulge is axisymmetric), "
+            "which holds the FEM's cut face at u_z = 0 and is a frictionless wall for the balls with twice "
+            "the ball stiffness, the pair's normal damping and no tangential damping (a ball meets its "
+            "mirror image there); forces and "
+            "pressures reported for the whole tube (x 2), counts of balls, contacts and dofs for the half",
+}
+
+
 def model_block(case: Case) -> dict:
     """Which physics this scene models, derived from the case."""
     p = case.particles
@@ -47,6 +57,7 @@ def model_block(case: Case) -> dict:
         "rotations": frictional,
         "gravity": case.dem.gravity > 0,
         "walls": "rigid meshes (tube bore, bottom cap, piston)",
+        "symmetry": SYMMETRY_MODELS[case.symmetry],
         "fem": "none (rigid tube)",
         "plasticity": "none",
         "accelerator": ACCELERATOR_MODELS[case.accelerator.mode],
@@ -57,7 +68,8 @@ def model_block(case: Case) -> dict:
 
 def tube_spin(x: np.ndarray, rotations: bool) -> np.ndarray | None:
     """The spin of the whole packing about the straight tube's axis (x), in ΔU's layout:
-    without tangential springs (eq. 3.2) no round wall resists it, so it is excluded."""
+    without tangential springs (eq. 3.2) no round wall resists it, so it is excluded (a
+    half model's symmetry plane resists it: no mode there)."""
     if rotations:
         return None
     return np.stack([np.zeros(len(x)), -x[:, 2], x[:, 1]], 1).reshape(1, -1)
@@ -103,11 +115,14 @@ class DemScene:
         zeta = case.dem.damping
         xlo, xhi, ylo, yhi, zlo, zhi = self.domain()
         gamma, gamma_wall = 2 * zeta * math.sqrt(2 * kn / p.mass), 2 * zeta * math.sqrt(kn / p.mass)
+        gamman, gammat = self.damping_matrices(gamma, gamma_wall)
+        # The symmetry plane stands for the ball's mirror image: twice the stiffness (a wall
+        # overlap r - z is half the mirror pair's 2r - 2z), no friction.
         self.dem.run_template(
             "setup.in", processors="* * *",
-            xlo=xlo, xhi=xhi, ylo=ylo, yhi=yhi, zlo=zlo, zhi=zhi, skin=0.2 * p.diameter, kn=kn, kt=kt,
-            gamman=gamma, gamman_wall=gamma_wall,
-            mu=p.friction, mu_wall=p.wall_friction, timestep=case.timestep, gravity=case.dem.gravity,
+            xlo=xlo, xhi=xhi, ylo=ylo, yhi=yhi, zlo=zlo, zhi=zhi, skin=0.2 * p.diameter,
+            kn=type_matrix(kn, kn, 2 * kn), kt=type_matrix(kt, kt, 2 * kt), gamman=gamman, gammat=gammat,
+            mu=type_matrix(p.friction, p.wall_friction, 0.0), timestep=case.timestep, gravity=case.dem.gravity,
             thermo=case.dem.check_every)
         if case.dem.viscous_damping > 0:
             self.dem.lmp.command(f"fix viscous all viscous {case.dem.viscous_damping * p.mass!r}")
@@ -122,10 +137,19 @@ class DemScene:
         margin, ri = 2 * self.case.particles.diameter, tube.bore_radius
         return -margin, tube.straight_length + margin, -ri - margin, ri + margin, -ri - margin, ri + margin
 
+    @staticmethod
+    def damping_matrices(gamma: float, gamma_wall: float) -> tuple[str, str]:
+        """Normal and tangential damping coefficients (1/s) by type pair (pair, wall). The
+        symmetry plane damps as the mirror pair: the normal the pair's, no tangential
+        damping (a ball's image slides with it, and LIGGGHTS damps sliding without the
+        Coulomb limit)."""
+        return type_matrix(gamma, gamma_wall, gamma), type_matrix(gamma, gamma_wall, 0.0)
+
     def damping_commands(self, gamma: float, gamma_wall: float) -> str:
         """LIGGGHTS commands setting the contact damping coefficients (pair, wall) (1/s)."""
-        return "\n".join(f"fix m_{k} all property/global {name} peratomtypepair 2 {gamma!r} {gamma_wall!r} "
-                         f"{gamma_wall!r} {gamma_wall!r}" for k, name in (("gn", "gamman"), ("gt", "gammat")))
+        return "\n".join(f"fix m_{k} all property/global {name} peratomtypepair {m}"
+                          for (k, name), m in zip((("gn", "gamman"), ("gt", "gammat")),
+                                                  self.damping_matrices(gamma, gamma_wall)))
 
     def start_accelerator(self, gamma: float, gamma_wall: float):
         """The accelerator, with the commands that switch all damping off and on again."""
@@ -139,17 +163,25 @@ class DemScene:
             self.dem, Material(kn, kt, p.friction, p.wall_friction),
             AcceleratorSettings(a.mode, a.tolerance, a.window, a.trigger_fraction, a.max_pushes, a.linear_solver,
                                 a.write_history, a.geometric),
-            case.timestep, quiet=quiet, loud=loud, say=self.say, modes=tube_spin)
+            case.timestep, quiet=quiet, loud=loud, say=self.say, modes=None if case.symmetry == "half" else tube_spin)
 
     def write_walls(self, piston_at: float) -> dict[str, Path]:
-        """Tube bore, bottom cap and piston (its face at x = ``piston_at``) as STL files."""
+        """Tube bore, bottom cap and piston (its face at x = ``piston_at``) as STL files;
+        for a half model the caps are half discs and the symmetry plane is added."""
         tube = self.case.tube
-        n = tube.wall_segments
+        n, half = tube.wall_segments, self.case.symmetry == "half"
         ri = tube.bore_radius
         meshes = {"tube": self.bore_mesh(),
-                  "bottom": disc(ri, [0, 0, 0], [1, 0, 0], n),
-                  "piston": disc(ri, [piston_at, 0, 0], [-1, 0, 0], n)}
+                  "bottom": disc(ri, [0, 0, 0], [1, 0, 0], n, half),
+                  "piston": disc(ri, [piston_at, 0, 0], [-1, 0, 0], n, half)}
+        if half:
+            meshes[SYMMETRY_WALL] = self.symmetry_plane()
         return self.write_meshes(meshes)
+
+    def symmetry_plane(self) -> TriMesh:
+        """The half model's cut, z = 0 over the LIGGGHTS box, in squares of 4 ball diameters."""
+        xlo, xhi, ylo, yhi, *_ = self.domain()
+        return plane((xlo, ylo), (xhi, yhi), 4 * self.case.particles.diameter)
 
     def write_meshes(self, meshes: dict[str, TriMesh]) -> dict[str, Path]:
         """Each wall mesh as DIR/wall_<name>.stl (on rank 0); their paths."""
@@ -171,14 +203,18 @@ class DemScene:
         n = case.particle_count
         r = p.diameter / 2
         ri, length = tube.bore_radius, tube.straight_length
-        r_ins = min(r, (INSERT_FRACTION * ri ** 2 * length / n * 3 / 4) ** (1 / 3))
+        r_ins = min(r, (INSERT_FRACTION * ri ** 2 * length / case.mirror / n * 3 / 4) ** (1 / 3))
         self.say(f"fill: inserting {n} balls of diameter {2 * r_ins * 1e3:.3f} mm, "
                  f"growing to {p.diameter * 1e3:.3f} mm")
+        mirrored = case.dem.mirrored_fill and case.symmetry == "full"
         try:
-            x = random_cylinder_packing(n, r_ins, ri, 0.0, length, case.dem.seed)
+            x = random_cylinder_packing(n // 2 if mirrored else n, r_ins, ri, 0.0, length, case.dem.seed,
+                                        half=mirrored or case.symmetry == "half")
         except ValueError as e:
             raise SceneError(f"particles: {e} in the bore; lower particles.fill_fraction or "
                              "particles.count") from None
+        if mirrored:
+            x = np.r_[x, x * [1.0, 1.0, -1.0]]
         self.place(x, 2 * r_ins)
         for k in range(1, GROW_STAGES + 1):
             d = 2 * (r_ins + (r - r_ins) * k / GROW_STAGES)
@@ -284,8 +320,10 @@ class DemScene:
         lmp.command("variable piston_vx equal 0")
 
     def record(self, stroke: float, state: dict):
+        """One history row: forces of the whole tube (a half model's doubled), the wall
+        pressure profile along x."""
         walls: WallContacts = state["walls"]
-        tube = self.case.tube
+        tube, mirror = self.case.tube, self.case.mirror
         bins = self.case.output.profile_bins
         edges = np.linspace(0.0, tube.straight_length - stroke, bins + 1)
         on_tube = walls.mesh == self.dem.wall_index("tube")
@@ -293,11 +331,11 @@ class DemScene:
         radial = point[:, 1:] / np.linalg.norm(point[:, 1:], axis=1, keepdims=True)
         fr = np.einsum("ij,ij->i", force_on_wall[:, 1:], radial)
         sums = np.histogram(point[:, 0], edges, weights=fr)[0]
-        pressure = sums / (2 * math.pi * tube.bore_radius * np.diff(edges))
-        piston = self.dem.wall_force("piston", walls)
-        bottom = self.dem.wall_force("bottom", walls)
+        pressure = sums / (2 * math.pi / mirror * tube.bore_radius * np.diff(edges))
+        piston = mirror * self.dem.wall_force("piston", walls)
+        bottom = mirror * self.dem.wall_force("bottom", walls)
         row = {"stroke": stroke, "piston_force": piston[0], "bottom_force": -bottom[0],
-               "wall_axial_force": force_on_wall[:, 0].sum(), "unbalanced_ratio": state["ratio"],
+               "wall_axial_force": mirror * force_on_wall[:, 0].sum(), "unbalanced_ratio": state["ratio"],
                "pair_contacts": len(state["pairs"]), "wall_contacts": len(walls),
                "wall_pressure": pressure, "converged": state["converged"],
                "elapsed_s": time.perf_counter() - self.t0, "dem_time_s": self.dem.run_time}

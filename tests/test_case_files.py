@@ -71,6 +71,8 @@ BAD = {
     "die penalty with wrong unit": (edit("die", "penalty", "1e13 N/m^2"), "die.penalty"),
     "filler stiffness negative": (edit("fem", "filler_stiffness", "-1 N/m^3"), "fem.filler_stiffness"),
     "follow fraction 0": (edit("load", "follow_fraction", 0.0), "load.follow_fraction"),
+    "unknown symmetry": (edit(None, "symmetry", "quarter"), "symmetry"),
+    "half model of a DEM-only scene": (edit(None, "symmetry", "half"), "symmetry"),
 }
 
 

@@ -27,19 +27,49 @@ def small_elbow() -> dict:
     return data
 
 
-@pytest.fixture(scope="module")
-def elbow(tmp_path_factory):
+def run_elbow(out, symmetry: str):
+    """The small elbow with ``symmetry``; the scene, its summary, the front plug's filler
+    forces (points, forces) and the balls at the end, the forming force per increment."""
     from orchestrator.coupling import ElbowScene
 
-    out = tmp_path_factory.mktemp("elbow")
-    scene = ElbowScene(parse_case(small_elbow()), ROOT / "cases" / "elbow.toml", out)
+    data = small_elbow()
+    data["symmetry"] = symmetry
+    scene = ElbowScene(parse_case(data), ROOT / "cases" / "elbow.toml", out)
     scene.initialise()
-    scene.solve_increments()
+    forces = []
+    for k in (1, 2):
+        forces.append(scene.solve_increment(k, 2e-3)["piston_force"])
+        scene.increment_done(k)
     front = scene.walls.mesh == scene.dem.wall_index("front")
     plug = (scene.walls.point[front], -scene.walls.force[front])
     balls = scene.dem.positions()
     summary = scene.finalise()
-    return scene, summary, out, plug, balls
+    return scene, summary, out, plug, balls, forces
+
+
+@pytest.fixture(scope="module")
+def elbows(tmp_path_factory):
+    """The full and the half model of the small elbow."""
+    return {s: run_elbow(tmp_path_factory.mktemp(f"elbow-{s}"), s) for s in ("full", "half")}
+
+
+@pytest.fixture(scope="module")
+def elbow(elbows):
+    """The full model: scene, summary, output folder, front plug forces and balls."""
+    return elbows["full"][:5]
+
+
+def test_the_half_model_gives_the_full_models_forming_force(elbows):
+    """The half model on the bend plane (FEM cut with u_z = 0, the filler behind a
+    frictionless symmetry wall) against the full model, forming force within 2 % at each
+    increment; bend angle within 1 %."""
+    full, half = elbows["full"], elbows["half"]
+    assert half[1]["model"]["symmetry"].startswith("half model")
+    assert half[1]["particles"] == pytest.approx(full[1]["particles"] / 2, rel=0.01)
+    assert half[1]["fem_dofs"] < 0.6 * full[1]["fem_dofs"]
+    np.testing.assert_allclose(half[5], full[5], rtol=0.02)
+    assert half[1]["bend_angle_deg"] == pytest.approx(full[1]["bend_angle_deg"], rel=0.01)
+    assert half[4][:, 2].min() > 0          # every ball behind the symmetry plane
 
 
 def test_elbow_writes_what_a_forming_engineer_reads(elbow):

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from meshes.tube import Centreline, disc, tube_wall
+from meshes.tube import Centreline, disc, plane, tube_wall
 from tests.conftest import cli
 
 RI = 0.0147
@@ -41,6 +41,23 @@ def test_cap_faces_the_tube():
     assert np.allclose(d.normals(), [-1, 0, 0])
     assert np.allclose(d.points[:, 0], 0.02)
     assert d.area() == pytest.approx(48 / 2 * RI ** 2 * math.sin(2 * math.pi / 48), rel=1e-9)
+
+
+@pytest.mark.parametrize("normal", [[1, 0, 0], [-1, 0, 0]])
+def test_half_cap_is_the_z_positive_half_of_the_cap(normal):
+    full, half = disc(RI, [0.02, 0, 0], normal, 48), disc(RI, [0.02, 0, 0], normal, 48, half=True)
+    assert np.allclose(half.normals(), normal)
+    assert half.points[:, 2].min() > -1e-15 and half.points[:, 2].max() == pytest.approx(RI)
+    assert half.area() == pytest.approx(full.area() / 2, rel=1e-9)
+    with pytest.raises(ValueError, match="plane z = 0"):
+        disc(RI, [0, 0, 0], [0, 0, 1], 48, half=True)
+
+
+def test_symmetry_plane_covers_its_rectangle_facing_plus_z():
+    m = plane((-0.01, -0.02), (0.05, 0.02), 0.007)
+    assert np.allclose(m.normals(), [0, 0, 1]) and np.all(m.points[:, 2] == 0)
+    assert m.area() == pytest.approx(0.06 * 0.04, rel=1e-12)
+    assert np.allclose(m.points.min(axis=0), [-0.01, -0.02, 0]) and np.allclose(m.points.max(axis=0), [0.05, 0.02, 0])
 
 
 def test_liggghts_reads_the_meshes_without_warnings(tmp_path):

@@ -19,3 +19,10 @@ def test_packing_has_no_overlaps_and_stays_inside():
 def test_impossible_packing_is_refused():
     with pytest.raises(ValueError, match="balls fit"):
         random_cylinder_packing(500, 1e-3, 3e-3, 0.0, 6e-3, seed=1, max_batches=20)
+
+
+def test_half_packing_keeps_behind_the_symmetry_plane():
+    r, bore = 0.5e-3, 5e-3
+    x = random_cylinder_packing(80, r, bore, 0.0, 8e-3, seed=3, half=True)
+    assert pdist(x).min() >= 2 * r and x[:, 2].min() >= r
+    assert np.all(np.hypot(x[:, 1], x[:, 2]) <= bore - r + 1e-15)
