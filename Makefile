@@ -13,7 +13,7 @@ DEBIAN_PACKAGES = liggghts libliggghts-dev liggghts-doc python3-dolfinx python3-
 	python3-pytest python3-tqdm python3-pint python3-pydantic openmpi-bin libopenblas0-pthread
 STAMP = .cache/setup.stamp
 
-.PHONY: setup run test settle compress bulge compare-bulge elbow elbow-paper compare-elbow tradeoff tradeoff-elbow settle-mpi bench-accel validate-fem push-bend perf-fem clean
+.PHONY: setup run test settle compress bulge compare-bulge elbow elbow-paper compare-elbow elbow-small compare-half tradeoff tradeoff-elbow settle-mpi bench-accel validate-fem push-bend perf-fem clean
 setup: $(STAMP)
 $(STAMP): Makefile
 	@missing=$$(for p in $(DEBIAN_PACKAGES); do dpkg-query -W -f='$${Status}\n' $$p 2>/dev/null \
@@ -60,6 +60,18 @@ endef
 compare-elbow: setup
 	$(call compare_modes,elbow)
 	$(PYTHON) -m orchestrator compare $(addprefix runs/compare-elbow/,$(COMPARE_MODES)) --out runs/compare-elbow/compare.png --table runs/compare-elbow/table.json
+
+# The short elbow (cases/elbow-small.toml, half model, about 3 minutes).
+elbow-small: setup
+	$(PYTHON) -m orchestrator run cases/elbow-small.toml --out runs/elbow-small
+
+# The short elbow as the full model and as the half model, side by side (about 8 minutes).
+compare-half: setup
+	mkdir -p runs/compare-half
+	sed 's/^symmetry = "half"/symmetry = "full"/' cases/elbow-small.toml > runs/compare-half/elbow-small-full.toml
+	$(PYTHON) -m orchestrator run runs/compare-half/elbow-small-full.toml --out runs/compare-half/full
+	$(PYTHON) -m orchestrator run cases/elbow-small.toml --out runs/compare-half/half
+	$(PYTHON) -m orchestrator compare runs/compare-half/full runs/compare-half/half --out runs/compare-half/compare.png
 
 compare-bulge: setup
 	$(call compare_modes,bulge)
