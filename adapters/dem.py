@@ -45,16 +45,44 @@ WALL_NCOLS = 19
 # frictionless symmetry plane of a half model (the wall named SYMMETRY_WALL).
 BALL, WALL, SYMMETRY = 1, 2, 3
 SYMMETRY_WALL = "symmetry"
+# A ball at height z < r meets its mirror image with overlap 2r − 2z, twice the wall
+# overlap r − z: the symmetry plane has twice the ball stiffness.
+SYMMETRY_STIFFNESS = 2.0
 
 
-def type_matrix(ball: float, wall: float, symmetry: float | None = None) -> str:
+def type_matrix(ball: float, wall: float, symmetry: float) -> str:
     """A contact property by type pair, as ``peratomtypepair`` wants it: "3" and the
     row-major 3 × 3 values. ``ball`` between balls, ``wall`` between a ball and a wall,
-    ``symmetry`` between a ball and the symmetry plane (default ``wall``); pairs
-    without a ball never touch and take ``wall``."""
-    s = wall if symmetry is None else symmetry
+    ``symmetry`` between a ball and the symmetry plane; pairs without a ball never
+    touch and take ``wall``."""
+    s = symmetry
     values = [ball, wall, s, wall, wall, wall, s, wall, wall]
     return "3 " + " ".join(repr(float(v)) for v in values)
+
+
+def damping_properties(gamma: float, gamma_wall: float) -> dict[str, str]:
+    """setup.in's normal and tangential damping (1/s) by type pair: ``gamma`` between
+    balls, ``gamma_wall`` at walls; the symmetry plane damps as the mirror pair, the
+    pair's normal damping and no tangential damping (the image slides with the ball,
+    and LIGGGHTS damps sliding without the Coulomb limit)."""
+    return {"gamman": type_matrix(gamma, gamma_wall, gamma), "gammat": type_matrix(gamma, gamma_wall, 0.0)}
+
+
+def contact_properties(kn: float, kt: float, gamma: float, gamma_wall: float, friction: float,
+                       wall_friction: float) -> dict[str, str]:
+    """setup.in's contact properties by type pair (kn, kt N/m; damping 1/s; friction):
+    walls take the balls' stiffness, the symmetry plane is the mirror image
+    (SYMMETRY_STIFFNESS × kn and kt, :func:`damping_properties`, no friction)."""
+    return {"kn": type_matrix(kn, kn, SYMMETRY_STIFFNESS * kn), "kt": type_matrix(kt, kt, SYMMETRY_STIFFNESS * kt),
+            **damping_properties(gamma, gamma_wall), "mu": type_matrix(friction, wall_friction, 0.0)}
+
+
+def damping_commands(gamma: float, gamma_wall: float) -> str:
+    """LIGGGHTS commands that reset the damping of :func:`damping_properties` (the
+    accelerator switches it off and on)."""
+    ids = {"gamman": "m_gn", "gammat": "m_gt"}
+    return "\n".join(f"fix {ids[name]} all property/global {name} peratomtypepair {m}"
+                      for name, m in damping_properties(gamma, gamma_wall).items())
 
 
 class DeckTemplate(Template):

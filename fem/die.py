@@ -56,20 +56,6 @@ class Die:
         exit_ = ufl.sqrt(ufl.dot(side, side))
         return ufl.conditional(ufl.le(x[0], L), entry, ufl.conditional(ufl.gt(along, 0.0), exit_, arc))
 
-    def station(self, x):
-        """UFL: the arc length (mm) of the centreline point whose normal plane holds x:
-        x along the entry straight, L + R·(angle about the bend axis) in the arc, and
-        beyond the arc's end along the exit straight. Constant over a section square
-        to the centreline."""
-        line = self.centreline
-        L, R, a = line.straight_length, line.bend_radius, line.bend_angle
-        if a == 0:
-            return x[0]
-        p0, t = line.arc_end()
-        along = ufl.dot(x - ufl.as_vector(p0.tolist()), ufl.as_vector(t.tolist()))
-        arc = L + R * ufl.atan_2(x[0] - L, R - x[1])
-        return ufl.conditional(ufl.le(x[0], L), x[0], ufl.conditional(ufl.gt(along, 0.0), L + R * a + along, arc))
-
     def distance_numpy(self, x: np.ndarray) -> np.ndarray:
         """The same distance for points (k, 3) (reporting, tests)."""
         line = self.centreline

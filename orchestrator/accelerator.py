@@ -37,7 +37,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from adapters.dem import SYMMETRY_WALL, Dem, PairContacts, WallContacts, unbalanced_ratio
+from adapters.dem import SYMMETRY_STIFFNESS, SYMMETRY_WALL, Dem, PairContacts, WallContacts, unbalanced_ratio
 from orchestrator.equilibrium import EquilibriumError, LinearSolver, Settings, Solution, solve
 from orchestrator.network import Network, network_from_contacts
 
@@ -66,9 +66,10 @@ class Material:
     def walls(self, mesh: np.ndarray, symmetry: int | None) -> tuple[np.ndarray, np.ndarray]:
         """Stiffness factor and friction of wall contacts on meshes ``mesh`` (k,), where
         mesh ``symmetry`` (None: none) is a half model's symmetry plane: the ball's
-        mirror image, 2 kn and 2 kt, frictionless."""
+        mirror image, SYMMETRY_STIFFNESS × kn and kt, frictionless (as LIGGGHTS has it,
+        adapters.dem.contact_properties)."""
         on = mesh == (-1 if symmetry is None else symmetry)
-        return np.where(on, 2.0, 1.0), np.where(on, 0.0, self.wall_friction)
+        return np.where(on, SYMMETRY_STIFFNESS, 1.0), np.where(on, 0.0, self.wall_friction)
 
 
 @dataclass

@@ -275,9 +275,19 @@ class Case(BaseModel):
         return self.dem.timestep_fraction * self.particles.critical_timestep()
 
     @property
+    def half(self) -> bool:
+        """A half model, cut on the bend plane z = 0."""
+        return self.symmetry == "half"
+
+    @property
+    def mirrored(self) -> bool:
+        """A full model filled with a packing mirrored about z = 0 (dem.mirrored_fill)."""
+        return self.dem.mirrored_fill and not self.half
+
+    @property
     def mirror(self) -> int:
         """Copies of the modelled part that make the whole: 2 for a half model, else 1."""
-        return 2 if self.symmetry == "half" else 1
+        return 2 if self.half else 1
 
     @property
     def particle_count(self) -> int:
@@ -285,11 +295,10 @@ class Case(BaseModel):
         fill twice a half model's."""
         if self.particles.count is not None:
             return self.particles.count
-        mirrored = self.symmetry == "full" and self.dem.mirrored_fill
-        halves = 2 if mirrored else self.mirror
+        halves = 2 if self.mirrored else self.mirror
         volume = math.pi * self.tube.bore_radius ** 2 * self.tube.straight_length / halves
         n = max(1, round(self.particles.fill_fraction * volume / (math.pi * self.particles.diameter ** 3 / 6)))
-        return 2 * n if mirrored else n
+        return 2 * n if self.mirrored else n
 
 
 def _field_unit(loc: list[str]) -> str | None:

@@ -50,7 +50,7 @@ class CoupledScene(DemScene):
         f, tube = self.case.fem, self.case.tube
         along = f.along or max(1, round(tube.straight_length / (math.pi * tube.outer_diameter / f.around)))
         return Blank(tube.outer_diameter / 2 / MM, tube.wall_thickness / MM, tube.straight_length / MM,
-                     around=f.around, along=along, half=self.case.symmetry == "half")
+                     around=f.around, along=along, half=self.case.half)
 
     def steel(self) -> Steel:
         f = self.case.fem
@@ -261,14 +261,14 @@ class ElbowScene(CoupledScene):
     def rings(self) -> np.ndarray:
         """The inner wall's nodes as rings (stations, around), see ring_layout; a half
         model's rings are half rings, angles 0 to π."""
-        return ring_layout(self.tube.wall.points(), half=self.case.symmetry == "half")
+        return ring_layout(self.tube.wall.points(), half=self.case.half)
 
     def ring_points(self, points: np.ndarray) -> np.ndarray:
         """Whole rings (stations, around, 3) of the wall nodes ``points`` (n, 3), in
         angle order from +y: a half model's half rings completed by their mirror images
         in z = 0 (the cut's nodes once)."""
         rings = points[self.rings]
-        if self.case.symmetry == "full":
+        if not self.case.half:
             return rings
         return np.concatenate([rings, rings[:, -2:0:-1] * [1.0, 1.0, -1.0]], axis=1)
 
@@ -284,16 +284,11 @@ class ElbowScene(CoupledScene):
         c, R = section_frames(self.ring_points(points), self.ring_angle)
         return c * MM, R
 
-    def whole(self, force: np.ndarray) -> np.ndarray:
-        """A force (3,) on the modelled part as the whole tube's: a half model's x and y
-        doubled and z (the mirror half's opposite) dropped."""
-        return force * ([2.0, 2.0, 0.0] if self.case.symmetry == "half" else 1.0)
-
     def write_walls(self, piston_at: float | None = None, points: np.ndarray | None = None) -> dict[str, Path]:
         """The FEM inner wall (``points`` in mm, default now) and the two plugs: discs
         at the end rings' centres, across their sections."""
         points = self.wall_points() if points is None else points
-        half = self.case.symmetry == "half"
+        half = self.case.half
         if self.plugs is None:
             n, ri = self.case.tube.wall_segments, self.case.tube.bore_radius
             self.plugs = disc(ri, [0, 0, 0], [1, 0, 0], n, half), disc(ri, [0, 0, 0], [-1, 0, 0], n, half)
@@ -418,12 +413,12 @@ class ElbowScene(CoupledScene):
         wall is undisturbed). Wrinkling indicator: the largest second difference of that
         distance over the rings in the bend (mm)."""
         points, reference = self.wall_points(), self.tube.wall.points()
+        rings = self.ring_points(points)
         half = len(self.ring_angle) // 2
 
-        def diameters(p):
-            rings = self.ring_points(p)
-            return np.linalg.norm(rings[:, :half] - rings[:, half:], axis=2)
-        relative = diameters(points) / diameters(reference)
+        def diameters(r):
+            return np.linalg.norm(r[:, :half] - r[:, half:], axis=2)
+        relative = diameters(rings) / diameters(self.ring_points(reference))
         pairs, thickness = self.tube.wall_thickness()
         ratio = thickness / self.tube.setup.blank.thickness
         node_ring = np.full(len(self.tube.X), -1)
@@ -431,7 +426,7 @@ class ElbowScene(CoupledScene):
         ring_of_pair = node_ring[pairs[:, 0]]
         t_min = np.array([ratio[ring_of_pair == r].min() for r in range(len(self.rings))])
         t_max = np.array([ratio[ring_of_pair == r].max() for r in range(len(self.rings))])
-        inner = self.ring_points(points)[:, np.argmin(np.abs(self.ring_angle))]   # angle 0: +y, the bend's inside
+        inner = rings[:, np.argmin(np.abs(self.ring_angle))]   # angle 0: +y, the bend's inside
         distance = self.tube.setup.die.distance_numpy(inner)
         in_bend = (inner[:, 0] > self.line.straight_length)[1:-1]
         second = np.abs(distance[1:-1] - 0.5 * (distance[:-2] + distance[2:]))

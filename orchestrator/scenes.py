@@ -14,7 +14,8 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
-from adapters.dem import SYMMETRY_WALL, Dem, WallContacts, type_matrix, unbalanced_ratio
+from adapters.dem import BALL, SYMMETRY_WALL, Dem, WallContacts, contact_properties, damping_commands, \
+    unbalanced_ratio
 from adapters.liggghts import Liggghts
 from meshes.tube import Centreline, TriMesh, disc, plane, tube_wall
 from orchestrator.accelerator import Accelerator, AcceleratorSettings, Material
@@ -40,8 +41,8 @@ SYMMETRY_MODELS = {
     "half": "half model: the z >= 0 half, cut on the plane z = 0 (the bend plane; the bulge is axisymmetric), "
             "which holds the FEM's cut face at u_z = 0 and is a frictionless wall for the balls with twice "
             "the ball stiffness, the pair's normal damping and no tangential damping (a ball meets its "
-            "mirror image there); forces and "
-            "pressures reported for the whole tube (x 2), counts of balls, contacts and dofs for the half",
+            "mirror image there); forces and pressures reported for the whole tube (x 2), counts of balls, "
+            "contacts and dofs for the half",
 }
 
 
@@ -115,15 +116,11 @@ class DemScene:
         zeta = case.dem.damping
         xlo, xhi, ylo, yhi, zlo, zhi = self.domain()
         gamma, gamma_wall = 2 * zeta * math.sqrt(2 * kn / p.mass), 2 * zeta * math.sqrt(kn / p.mass)
-        gamman, gammat = self.damping_matrices(gamma, gamma_wall)
-        # The symmetry plane stands for the ball's mirror image: twice the stiffness (a wall
-        # overlap r - z is half the mirror pair's 2r - 2z), no friction.
         self.dem.run_template(
             "setup.in", processors="* * *",
             xlo=xlo, xhi=xhi, ylo=ylo, yhi=yhi, zlo=zlo, zhi=zhi, skin=0.2 * p.diameter,
-            kn=type_matrix(kn, kn, 2 * kn), kt=type_matrix(kt, kt, 2 * kt), gamman=gamman, gammat=gammat,
-            mu=type_matrix(p.friction, p.wall_friction, 0.0), timestep=case.timestep, gravity=case.dem.gravity,
-            thermo=case.dem.check_every)
+            **contact_properties(kn, kt, gamma, gamma_wall, p.friction, p.wall_friction),
+            timestep=case.timestep, gravity=case.dem.gravity, thermo=case.dem.check_every)
         if case.dem.viscous_damping > 0:
             self.dem.lmp.command(f"fix viscous all viscous {case.dem.viscous_damping * p.mass!r}")
         if case.accelerator.mode != "off":
@@ -137,25 +134,11 @@ class DemScene:
         margin, ri = 2 * self.case.particles.diameter, tube.bore_radius
         return -margin, tube.straight_length + margin, -ri - margin, ri + margin, -ri - margin, ri + margin
 
-    @staticmethod
-    def damping_matrices(gamma: float, gamma_wall: float) -> tuple[str, str]:
-        """Normal and tangential damping coefficients (1/s) by type pair (pair, wall). The
-        symmetry plane damps as the mirror pair: the normal the pair's, no tangential
-        damping (a ball's image slides with it, and LIGGGHTS damps sliding without the
-        Coulomb limit)."""
-        return type_matrix(gamma, gamma_wall, gamma), type_matrix(gamma, gamma_wall, 0.0)
-
-    def damping_commands(self, gamma: float, gamma_wall: float) -> str:
-        """LIGGGHTS commands setting the contact damping coefficients (pair, wall) (1/s)."""
-        return "\n".join(f"fix m_{k} all property/global {name} peratomtypepair {m}"
-                          for (k, name), m in zip((("gn", "gamman"), ("gt", "gammat")),
-                                                  self.damping_matrices(gamma, gamma_wall)))
-
     def start_accelerator(self, gamma: float, gamma_wall: float):
         """The accelerator, with the commands that switch all damping off and on again."""
         case, p, a = self.case, self.case.particles, self.case.accelerator
         kn, kt = p.stiffness()
-        quiet, loud = self.damping_commands(0.0, 0.0), self.damping_commands(gamma, gamma_wall)
+        quiet, loud = damping_commands(0.0, 0.0), damping_commands(gamma, gamma_wall)
         if case.dem.viscous_damping > 0:
             quiet += "\nunfix viscous"
             loud += f"\nfix viscous all viscous {case.dem.viscous_damping * p.mass!r}"
@@ -163,13 +146,13 @@ class DemScene:
             self.dem, Material(kn, kt, p.friction, p.wall_friction),
             AcceleratorSettings(a.mode, a.tolerance, a.window, a.trigger_fraction, a.max_pushes, a.linear_solver,
                                 a.write_history, a.geometric),
-            case.timestep, quiet=quiet, loud=loud, say=self.say, modes=None if case.symmetry == "half" else tube_spin)
+            case.timestep, quiet=quiet, loud=loud, say=self.say, modes=None if case.half else tube_spin)
 
     def write_walls(self, piston_at: float) -> dict[str, Path]:
         """Tube bore, bottom cap and piston (its face at x = ``piston_at``) as STL files;
         for a half model the caps are half discs and the symmetry plane is added."""
         tube = self.case.tube
-        n, half = tube.wall_segments, self.case.symmetry == "half"
+        n, half = tube.wall_segments, self.case.half
         ri = tube.bore_radius
         meshes = {"tube": self.bore_mesh(),
                   "bottom": disc(ri, [0, 0, 0], [1, 0, 0], n, half),
@@ -206,14 +189,13 @@ class DemScene:
         r_ins = min(r, (INSERT_FRACTION * ri ** 2 * length / case.mirror / n * 3 / 4) ** (1 / 3))
         self.say(f"fill: inserting {n} balls of diameter {2 * r_ins * 1e3:.3f} mm, "
                  f"growing to {p.diameter * 1e3:.3f} mm")
-        mirrored = case.dem.mirrored_fill and case.symmetry == "full"
         try:
-            x = random_cylinder_packing(n // 2 if mirrored else n, r_ins, ri, 0.0, length, case.dem.seed,
-                                        half=mirrored or case.symmetry == "half")
+            x = random_cylinder_packing(n // 2 if case.mirrored else n, r_ins, ri, 0.0, length, case.dem.seed,
+                                        half=case.mirrored or case.half)
         except ValueError as e:
             raise SceneError(f"particles: {e} in the bore; lower particles.fill_fraction or "
                              "particles.count") from None
-        if mirrored:
+        if case.mirrored:
             x = np.r_[x, x * [1.0, 1.0, -1.0]]
         self.place(x, 2 * r_ins)
         for k in range(1, GROW_STAGES + 1):
@@ -223,7 +205,7 @@ class DemScene:
 
     def place(self, x: np.ndarray, diameter: float):
         """Balls of ``diameter`` at the centres ``x`` (n, 3), at rest."""
-        self.dem.lmp.commands("\n".join(f"create_atoms 1 single {p[0]!r} {p[1]!r} {p[2]!r} units box"
+        self.dem.lmp.commands("\n".join(f"create_atoms {BALL} single {p[0]!r} {p[1]!r} {p[2]!r} units box"
                                         for p in x))
         if self.dem.lmp.natoms != len(x):
             raise SceneError(f"particles: LIGGGHTS created {self.dem.lmp.natoms} of {len(x)} balls")
@@ -319,11 +301,16 @@ class DemScene:
         self.dem.run(moves)
         lmp.command("variable piston_vx equal 0")
 
+    def whole(self, force: np.ndarray) -> np.ndarray:
+        """A force (3,) on the modelled part as the whole tube's: a half model's x and y
+        doubled and z (the mirror half's opposite) dropped."""
+        return force * ([2.0, 2.0, 0.0] if self.case.half else 1.0)
+
     def record(self, stroke: float, state: dict):
         """One history row: forces of the whole tube (a half model's doubled), the wall
         pressure profile along x."""
         walls: WallContacts = state["walls"]
-        tube, mirror = self.case.tube, self.case.mirror
+        tube = self.case.tube
         bins = self.case.output.profile_bins
         edges = np.linspace(0.0, tube.straight_length - stroke, bins + 1)
         on_tube = walls.mesh == self.dem.wall_index("tube")
@@ -331,11 +318,11 @@ class DemScene:
         radial = point[:, 1:] / np.linalg.norm(point[:, 1:], axis=1, keepdims=True)
         fr = np.einsum("ij,ij->i", force_on_wall[:, 1:], radial)
         sums = np.histogram(point[:, 0], edges, weights=fr)[0]
-        pressure = sums / (2 * math.pi / mirror * tube.bore_radius * np.diff(edges))
-        piston = mirror * self.dem.wall_force("piston", walls)
-        bottom = mirror * self.dem.wall_force("bottom", walls)
+        pressure = sums / (2 * math.pi / self.case.mirror * tube.bore_radius * np.diff(edges))
+        piston = self.whole(self.dem.wall_force("piston", walls))
+        bottom = self.whole(self.dem.wall_force("bottom", walls))
         row = {"stroke": stroke, "piston_force": piston[0], "bottom_force": -bottom[0],
-               "wall_axial_force": mirror * force_on_wall[:, 0].sum(), "unbalanced_ratio": state["ratio"],
+               "wall_axial_force": self.whole(force_on_wall.sum(axis=0))[0], "unbalanced_ratio": state["ratio"],
                "pair_contacts": len(state["pairs"]), "wall_contacts": len(walls),
                "wall_pressure": pressure, "converged": state["converged"],
                "elapsed_s": time.perf_counter() - self.t0, "dem_time_s": self.dem.run_time}

@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
-from adapters.dem import Dem, type_matrix
+from adapters.dem import BALL, Dem, contact_properties, damping_commands
 from adapters.liggghts import Liggghts
 from meshes.tube import TriMesh
 from orchestrator.accelerator import Accelerator, AcceleratorSettings, Material
@@ -61,19 +61,15 @@ def open_box(out: Path, size, x: np.ndarray, radius: float, kn: float = 2e5, kt:
     pad = 4 * radius
     size = np.asarray(size, float)
     dem.run_template("setup.in", processors="* * *", xlo=-pad, xhi=size[0] + pad, ylo=-pad, yhi=size[1] + pad,
-                     zlo=-pad, zhi=size[2] + pad, skin=0.4 * radius, kn=type_matrix(kn, kn), kt=type_matrix(kt, kt),
-                     gamman=type_matrix(gamma, gamma), gammat=type_matrix(gamma, gamma),
-                     mu=type_matrix(friction, friction), timestep=dt, gravity=gravity, thermo=10 ** 6)
+                     zlo=-pad, zhi=size[2] + pad, skin=0.4 * radius,
+                     **contact_properties(kn, kt, gamma, gamma, friction, friction), timestep=dt, gravity=gravity,
+                     thermo=10 ** 6)
     dem.define_pair_computes()
     dem.set_walls(box_walls(size, out))
-    lmp.commands("\n".join(f"create_atoms 1 single {p[0]!r} {p[1]!r} {p[2]!r} units box" for p in x))
+    lmp.commands("\n".join(f"create_atoms {BALL} single {p[0]!r} {p[1]!r} {p[2]!r} units box" for p in x))
     lmp.command(f"set group all diameter {2 * (start_radius or radius)!r} density {DENSITY!r}")
-
-    def damping_commands(g):
-        return "\n".join(f"fix m_{k} all property/global {name} peratomtypepair {type_matrix(g, g)}"
-                         for k, name in (("gn", "gamman"), ("gt", "gammat")))
-
-    return Box(dem, Material(kn, kt, friction, friction), dt, damping_commands(0.0), damping_commands(gamma))
+    return Box(dem, Material(kn, kt, friction, friction), dt, damping_commands(0.0, 0.0),
+               damping_commands(gamma, gamma))
 
 
 def random_box(out: Path, n: int, size: float, radius: float, grow: float, seed: int = 1, **kw) -> Box:

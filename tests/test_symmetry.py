@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from adapters.dem import SYMMETRY_WALL, Dem, type_matrix
+from adapters.dem import BALL, SYMMETRY_WALL, Dem, contact_properties
 from adapters.liggghts import Liggghts
 from meshes.tube import plane
 from orchestrator.case import parse_case
@@ -20,20 +20,19 @@ R, KN, RHO, MU = 1e-3, 2e5, 7300.0, 0.5
 
 def scene(out, name: str, centres, walls: dict) -> Dem:
     """Balls of radius R at ``centres`` at rest, the walls named in ``walls`` (STL paths),
-    materials as the scenes set them: the symmetry plane 2 kn, pair damping, no friction;
-    friction MU elsewhere."""
+    the contact properties the scenes set (adapters.dem.contact_properties), friction MU
+    between balls and at walls."""
     lmp = Liggghts(MPI.COMM_WORLD, log=out / f"{name}.log", screen=out / f"{name}.screen")
     dem = Dem(lmp, wall_model="model hooke/stiffness tangential history", wall_keywords="limitForce on",
               workdir=out)
     mass = RHO * 4 / 3 * math.pi * R ** 3
     gamma = 2 * 0.3 * math.sqrt(2 * KN / mass)
     dem.run_template("setup.in", processors="* * *", xlo=-0.01, xhi=0.01, ylo=-0.01, yhi=0.01, zlo=-0.01,
-                     zhi=0.01, skin=2e-4, kn=type_matrix(KN, KN, 2 * KN), kt=type_matrix(KN, KN, 2 * KN),
-                     gamman=type_matrix(gamma, gamma, gamma), gammat=type_matrix(gamma, gamma, 0.0),
-                     mu=type_matrix(MU, MU, 0.0), timestep=1e-7, gravity=0.0, thermo=10 ** 6)
+                     zhi=0.01, skin=2e-4, **contact_properties(KN, KN, gamma, gamma, MU, MU), timestep=1e-7,
+                     gravity=0.0, thermo=10 ** 6)
     dem.define_pair_computes()
     dem.set_walls(walls)
-    lmp.commands("\n".join(f"create_atoms 1 single {p[0]!r} {p[1]!r} {p[2]!r} units box" for p in centres))
+    lmp.commands("\n".join(f"create_atoms {BALL} single {p[0]!r} {p[1]!r} {p[2]!r} units box" for p in centres))
     lmp.command(f"set group all diameter {2 * R!r} density {RHO!r}")
     return dem
 
