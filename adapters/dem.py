@@ -85,6 +85,18 @@ def damping_commands(gamma: float, gamma_wall: float) -> str:
                       for name, m in damping_properties(gamma, gamma_wall).items())
 
 
+def new_box(xlo: float, xhi: float, ylo: float, yhi: float, zlo: float, zhi: float) -> str:
+    """setup.in's ``box``: an empty box with the three atom types (m)."""
+    return (f"region          domain block {xlo!r} {xhi!r} {ylo!r} {yhi!r} {zlo!r} {zhi!r} units box\n"
+            "create_box      3 domain")
+
+
+def from_restart(path: Path) -> str:
+    """setup.in's ``box``: the state :meth:`Dem.write_restart` saved (atoms, their pair
+    and wall contact histories, the wall meshes' nodes, the step)."""
+    return f"read_restart    {Path(path)}"
+
+
 class DeckTemplate(Template):
     """LIGGGHTS input templates use ``@{name}``: ``${name}`` is LIGGGHTS' own syntax."""
     delimiter = "@"
@@ -219,6 +231,10 @@ class Dem:
 
     def wall_index(self, name: str) -> int:
         return list(self.walls).index(name)
+
+    def write_restart(self, path: Path):
+        """LIGGGHTS' own restart file of the present state (read back by :func:`from_restart`)."""
+        self.lmp.command(f"write_restart {Path(path)}")
 
     # --- state -------------------------------------------------------------------
 

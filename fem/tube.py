@@ -18,7 +18,7 @@ import ufl
 from dolfinx import fem, io
 
 from fem.die import QUADRATURE_DEGREE, Die, DieContact
-from fem.material import Steel
+from fem.material import State, Steel
 from fem.plug import LeadingPlug
 from fem.solid import NewtonReport, Solid
 from fem.transfer import InnerWall, nodal_forces, plug_loads
@@ -226,6 +226,38 @@ class Tube:
         inc.stroke, inc.converged = self.stroke, done == 1.0
         inc.time_s = time.perf_counter() - t0
         return inc
+
+    # --- checkpoint ----------------------------------------------------------------------
+
+    def _functions(self) -> dict[str, fem.Function]:
+        functions = {"u": self.solid.u, "predicted": self._predicted}
+        for name, contact in (("die_start", self.contact), ("support_start", self._plug_support)):
+            if contact is not None:
+                functions[name] = contact.start
+        return functions
+
+    def checkpoint(self) -> dict[str, np.ndarray]:
+        """Everything the next ``advance`` depends on, as arrays (serial): displacement,
+        internal variables at the quadrature points, loads, the predictor's rates and
+        last sub-step, the plug's station, the contacts' slip origins (mm, N)."""
+        arrays = {k: f.x.array.copy() for k, f in self._functions().items()}
+        arrays.update(plastic=self.solid.state.plastic, eps_p=self.solid.state.eps_p,
+                      point_forces=self.solid.point_forces, loads=self.loads, rate=self._rate,
+                      scalars=np.array([self.stroke, np.nan if self._substep is None else self._substep,
+                                        self._plug_rate, np.nan if self.plug is None else self.plug.value]))
+        return arrays
+
+    def restart(self, arrays: dict[str, np.ndarray]):
+        """Back to the state of :meth:`checkpoint`'s ``arrays``."""
+        for k, f in self._functions().items():
+            f.x.array[:] = arrays[k]
+        self.solid.state = self.solid.trial = State(arrays["plastic"].copy(), arrays["eps_p"].copy())
+        self.solid.point_forces = arrays["point_forces"].copy()
+        self.loads, self._rate = arrays["loads"].copy(), arrays["rate"].copy()
+        stroke, substep, self._plug_rate, station = (float(v) for v in arrays["scalars"])
+        self.stroke, self._substep = stroke, None if np.isnan(substep) else substep
+        if self.plug is not None:
+            self.plug.set(station)
 
     # --- results -------------------------------------------------------------------------
 

@@ -26,6 +26,9 @@ def _parser() -> argparse.ArgumentParser:
                                    "and the LIGGGHTS log into the output folder.")
     r.add_argument("case", type=Path, help="case file (TOML)")
     r.add_argument("--out", type=Path, default=None, help="output folder (default runs/<case name>)")
+    r.add_argument("--resume", action="store_true",
+                   help="continue from the last checkpoint in the output folder (coupled scenes write one "
+                        "after every increment); the case may differ only in its [output] section")
     c = sub.add_parser("compare", help="plot runs of one case side by side",
                        description="Plot finished runs of one case side by side: force against stroke, "
                                    "wall time per increment and cumulative, unbalanced ratio; writes the PNG "
@@ -63,6 +66,32 @@ def _validate(case: Path) -> int:
         load_case(case)
     except CaseError as e:
         _report("\n".join(f"{case}: {m}" for m in e.messages))
+        return EXIT_BAD_INPUT
+    return EXIT_OK
+
+
+def _check_resume(case_path: Path, out: Path) -> int:
+    """A resumable run: a coupled scene, a complete checkpoint of this tool in ``out``,
+    the same case apart from checkpoint.SAFE_SECTIONS."""
+    import json
+
+    from orchestrator import checkpoint
+
+    case = load_case(case_path)
+    if case.scene not in ("bulge", "elbow"):
+        _report(f"--resume: the DEM-only scene {case.scene!r} writes no checkpoints (the coupled scenes bulge "
+                "and elbow do); run it again without --resume")
+        return EXIT_BAD_INPUT
+    try:
+        point = checkpoint.latest(out)
+    except checkpoint.CheckpointError as e:
+        _report(str(e))
+        return EXIT_BAD_INPUT
+    changed = checkpoint.changes(point.case, json.loads(case.json()))
+    if changed:
+        _report(f"--resume: {case_path} differs from the case of the checkpoint in {point.folder} in: "
+                f"{', '.join(changed)} (a resumed run may change only "
+                f"{', '.join(f'[{s}]' for s in checkpoint.SAFE_SECTIONS)}); run it afresh without --resume")
         return EXIT_BAD_INPUT
     return EXIT_OK
 
@@ -149,7 +178,11 @@ def main(argv=None) -> int:
         except OSError as e:
             _report(f"--out {out}: cannot write there ({e.strerror or 'not writable'})")
             return EXIT_BAD_INPUT
-        return _supervise(["run", str(a.case), "--out", str(out)],
+        if a.resume:
+            code = _check_resume(a.case, out)
+            if code != EXIT_OK:
+                return code
+        return _supervise(["run", str(a.case), "--out", str(out)] + (["--resume"] if a.resume else []),
                           [out / "liggghts.screen", out / "liggghts.log"], out)
     if a.cmd == "compare":
         from orchestrator.compare import CompareError, compare

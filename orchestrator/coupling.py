@@ -20,13 +20,14 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import fields
 from functools import cached_property
 from pathlib import Path
 
 import numpy as np
 from dolfinx import io
 
-from adapters.dem import SYMMETRY_WALL
+from adapters.dem import SYMMETRY_WALL, WallContacts
 from adapters.transfer import MM, ring_layout, section_frames, transport, wall_loads, wall_mesh
 from fem.die import Die
 from fem.material import Steel, choose_model
@@ -41,6 +42,9 @@ PRECOMPRESS_STEPS = 20
 
 class CoupledScene(DemScene):
     """The dolfinx tube beside LIGGGHTS' filler: what the bulge and elbow scenes share."""
+
+    checkpointed = True
+    outputs = DemScene.outputs + ("tube.xdmf", "tube.h5")
 
     def tube_setup(self) -> TubeSetup:
         """The FEM tube of this scene (mm, N, MPa)."""
@@ -58,16 +62,37 @@ class CoupledScene(DemScene):
                      yield_stress=None if f.yield_stress is None else f.yield_stress / PA_PER_MPA,
                      strength=f.swift_strength / PA_PER_MPA, exponent=f.swift_exponent)
 
-    def open(self, piston_at: float | None = None):
+    def open(self, piston_at: float | None = None, point=None):
         if self.comm.size > 1:
             raise SceneError(f"the coupled {self.case.scene} scene runs on one MPI rank for now (mpirun -np 1)")
         self.tube = Tube(self.tube_setup())
         self.out.mkdir(parents=True, exist_ok=True)
-        self.xdmf = io.XDMFFile(self.comm, self.out / "tube.xdmf", "w")
-        self.xdmf.write_mesh(self.tube.mesh)
-        self.fem_time = 0.0
-        self.fem_iterations = 0
-        super().open(piston_at)
+        if point is None:
+            self.xdmf = io.XDMFFile(self.comm, self.out / "tube.xdmf", "w")
+            self.xdmf.write_mesh(self.tube.mesh)
+        else:
+            self.tube.restart({k[4:]: v for k, v in point.arrays.items() if k.startswith("fem.")})
+            self.xdmf = io.XDMFFile(self.comm, self.out / "tube.xdmf", "a")
+        super().open(piston_at, point)
+
+    fem_time = 0.0
+    fem_iterations = 0
+
+    def increment_done(self, k: int):
+        """As DemScene's, the tube's XDMF closed for the checkpoint's copy and reopened."""
+        self.xdmf.close()
+        super().increment_done(k)
+        self.xdmf = io.XDMFFile(self.comm, self.out / "tube.xdmf", "a")
+
+    def checkpoint_state(self) -> tuple[dict, dict[str, np.ndarray]]:
+        values, arrays = super().checkpoint_state()
+        values.update(fem_time=self.fem_time, fem_iterations=self.fem_iterations)
+        arrays.update({f"fem.{k}": v for k, v in self.tube.checkpoint().items()})
+        return values, arrays
+
+    def restore_state(self, values: dict, arrays: dict[str, np.ndarray]):
+        super().restore_state(values, arrays)
+        self.fem_time, self.fem_iterations = values["fem_time"], values["fem_iterations"]
 
     def wall_points(self) -> np.ndarray:
         """The FEM inner wall's nodes now (mm)."""
@@ -163,6 +188,15 @@ class BulgeScene(CoupledScene):
             self.piston_fix = False
         self.dem.swap_mesh("tube", self.write_walls(piston_at)["tube"])
 
+    def checkpoint_state(self) -> tuple[dict, dict[str, np.ndarray]]:
+        values, arrays = super().checkpoint_state()
+        arrays.update({"bulge.load_points": self.loads[0], "bulge.load_forces": self.loads[1]})
+        return values, arrays
+
+    def restore_state(self, values: dict, arrays: dict[str, np.ndarray]):
+        super().restore_state(values, arrays)
+        self.loads = arrays["bulge.load_points"], arrays["bulge.load_forces"]
+
     def solve_tube(self, walls) -> dict:
         """The tube under the wall forces of the relaxed filler."""
         t = time.perf_counter()
@@ -238,13 +272,17 @@ class ElbowScene(CoupledScene):
                                  friction=die.friction, penalty=die.penalty * per_mm3),
                          foundation=case.fem.filler_stiffness * per_mm3, front_plug=die.leading_plug / MM)
 
-    def open(self, piston_at: float | None = None):
+    plugs = None
+    plug_offset = 0.0     # m: the punch face this far into the tube from its rear end
+    follow_updates = 0    # wall updates so far
+    precompression = None
+    last_row = None
+
+    def open(self, piston_at: float | None = None, point=None):
         tube, die = self.case.tube, self.case.die
         self.line = Centreline(tube.straight_length / MM, tube.bend_radius / MM, tube.bend_angle,
                                die.exit_length / MM)     # the die's centreline (mm)
-        self.plugs = None
-        self.plug_offset = 0.0     # m: the punch face this far into the tube from its rear end
-        super().open(piston_at)
+        super().open(piston_at, point)
 
     def domain(self) -> tuple[float, ...]:
         """LIGGGHTS' box: around the die's bore from the blank's rear end to where the
@@ -311,6 +349,21 @@ class ElbowScene(CoupledScene):
                  f"dofs, filler weight {self.filler_weight():.3g} N (gravity "
                  f"{'on' if self.case.dem.gravity > 0 else 'off'})")
 
+    def checkpoint_state(self) -> tuple[dict, dict[str, np.ndarray]]:
+        """Besides the scene's: the punch face's offset, the counts, the last history row
+        and the filler forces the next FEM increment is loaded with."""
+        values, arrays = super().checkpoint_state()
+        values.update(plug_offset=self.plug_offset, follow_updates=self.follow_updates,
+                      precompression=self.precompression, last_row=self.last_row)
+        arrays.update({f"walls.{f.name}": getattr(self.walls, f.name) for f in fields(WallContacts)})
+        return values, arrays
+
+    def restore_state(self, values: dict, arrays: dict[str, np.ndarray]):
+        super().restore_state(values, arrays)
+        self.plug_offset, self.follow_updates = values["plug_offset"], values["follow_updates"]
+        self.precompression, self.last_row = values["precompression"], values["last_row"]
+        self.walls = WallContacts(**{f.name: arrays[f"walls.{f.name}"] for f in fields(WallContacts)})
+
     def precompress(self):
         """Push the punch face into the tube until the filler's axial stress on it is
         load.filler_pressure (±5 %), as the filler is pressed before bending. Steps on
@@ -352,7 +405,8 @@ class ElbowScene(CoupledScene):
 
         load = self.case.load
         step = load.stroke / load.increments
-        bar = tqdm(range(1, load.increments + 1), desc="elbow", unit="increment", disable=not self.root)
+        bar = tqdm(range(self.increments_done + 1, load.increments + 1), desc="elbow", unit="increment",
+                   initial=self.increments_done, total=load.increments, disable=not self.root)
         for k in bar:
             row = self.solve_increment(k, step)
             self.increment_done(k)
@@ -401,7 +455,7 @@ class ElbowScene(CoupledScene):
             self.dem.set_walls(self.write_walls(points=points))
             self.dem.run(load.follow_steps)
             frames = new
-        self.follow_updates = getattr(self, "follow_updates", 0) + steps
+        self.follow_updates += steps
 
     # --- results ------------------------------------------------------------------------
 
@@ -518,9 +572,9 @@ class ElbowScene(CoupledScene):
             "none" if case.fem.filler_stiffness == 0 else
             f"{case.fem.filler_stiffness:g} N/m^3 Winkler foundation against the wall's normal motion away from "
             "the step's predicted state (fem.tube.Tube._foundation); its force is in history foundation_force")
-        out["wall_updates"] = getattr(self, "follow_updates", 0)
-        out["precompression"] = getattr(self, "precompression", None)
-        row = getattr(self, "last_row", None)
+        out["wall_updates"] = self.follow_updates
+        out["precompression"] = self.precompression
+        row = self.last_row
         if row is not None:
             out.update(stroke_mm=row["stroke"] * 1e3, bend_angle_deg=row["bend_angle_deg"],
                        forming_force_N=row["piston_force"], max_ovality=row["max_ovality"],

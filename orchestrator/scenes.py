@@ -7,7 +7,9 @@ the piston starts at x = straight_length.
 """
 from __future__ import annotations
 
+import json
 import math
+import os
 import time
 from pathlib import Path
 
@@ -15,9 +17,10 @@ import numpy as np
 from mpi4py import MPI
 
 from adapters.dem import BALL, SYMMETRY_WALL, Dem, WallContacts, contact_properties, damping_commands, \
-    unbalanced_ratio
+    from_restart, new_box, unbalanced_ratio
 from adapters.liggghts import Liggghts
 from meshes.tube import Centreline, TriMesh, disc, plane, tube_wall
+from orchestrator import checkpoint
 from orchestrator.accelerator import Accelerator, AcceleratorSettings, Material
 from orchestrator.case import Case
 from orchestrator.output import History, write_json
@@ -77,7 +80,13 @@ def tube_spin(x: np.ndarray, rotations: bool) -> np.ndarray | None:
 
 
 class DemScene:
-    """A rigid straight tube filled with balls, optionally compressed by a piston."""
+    """A rigid straight tube filled with balls, optionally compressed by a piston.
+
+    ``checkpointed`` scenes write a checkpoint (orchestrator.checkpoint) after every
+    increment and can :meth:`resume` from one instead of :meth:`initialise`."""
+
+    checkpointed = False
+    outputs = ("history.h5",)    # the growing outputs a checkpoint keeps a copy of
 
     def __init__(self, case: Case, case_path: Path, out: Path, comm: MPI.Comm = MPI.COMM_WORLD):
         self.case, self.case_path, self.out, self.comm = case, case_path, Path(out), comm
@@ -101,9 +110,10 @@ class DemScene:
         self.fill()
         self.settle("settle")
 
-    def open(self, piston_at: float | None = None):
+    def open(self, piston_at: float | None = None, point: checkpoint.Point | None = None):
         """Walls (the piston at x = ``piston_at``, default the tube end), LIGGGHTS, contact
-        computes and, if the case asks for it, the accelerator; no particles yet."""
+        computes and, if the case asks for it, the accelerator; no particles yet, or
+        those of the checkpoint ``point``."""
         case, tube, p = self.case, self.case.tube, self.case.particles
         self.out.mkdir(parents=True, exist_ok=True)
         walls = self.write_walls(tube.straight_length if piston_at is None else piston_at)
@@ -114,11 +124,10 @@ class DemScene:
         if not p.frictional:
             kt = kn
         zeta = case.dem.damping
-        xlo, xhi, ylo, yhi, zlo, zhi = self.domain()
         gamma, gamma_wall = 2 * zeta * math.sqrt(2 * kn / p.mass), 2 * zeta * math.sqrt(kn / p.mass)
         self.dem.run_template(
-            "setup.in", processors="* * *",
-            xlo=xlo, xhi=xhi, ylo=ylo, yhi=yhi, zlo=zlo, zhi=zhi, skin=0.2 * p.diameter,
+            "setup.in", processors="* * *", skin=0.2 * p.diameter,
+            box=new_box(*self.domain()) if point is None else from_restart(point.dem),
             **contact_properties(kn, kt, gamma, gamma_wall, p.friction, p.wall_friction),
             timestep=case.timestep, gravity=case.dem.gravity, thermo=case.dem.check_every)
         if case.dem.viscous_damping > 0:
@@ -127,6 +136,11 @@ class DemScene:
             self.start_accelerator(gamma, gamma_wall)
         self.dem.define_pair_computes()
         self.dem.set_walls(walls)
+        if point is not None:
+            # The run 0 every increment ends with (measure): it takes up the restart
+            # file's last per-atom data (pair contact histories), without which LIGGGHTS
+            # refuses the next wall update's reset_timestep.
+            self.dem.refresh()
 
     def domain(self) -> tuple[float, ...]:
         """LIGGGHTS' box (xlo, xhi, ylo, yhi, zlo, zhi) in m: the straight tube and a margin."""
@@ -265,17 +279,53 @@ class DemScene:
         if self.case.scene == "settle":
             return
         load = self.case.load
-        for k in range(1, load.increments + 1):
+        for k in range(self.increments_done + 1, load.increments + 1):
             self.solve_increment(k, load.stroke / load.increments)
             self.increment_done(k)
 
     def increment_done(self, k: int):
         """Count increment k as done and write summary.json as it stands (status "running"),
-        so a run that is killed (out of memory, say) keeps what it reached."""
+        so a run that is killed (out of memory, say) keeps what it reached; then the
+        checkpoint of increment k."""
         self.increments_done = k
         summary = self.summary("running")      # collective: every rank takes part
         if self.root:
             write_json(self.out / "summary.json", summary)
+        if self.checkpointed:
+            values, arrays = self.checkpoint_state()
+            checkpoint.write(self.out, k, json.loads(self.case.json()), values, arrays, self.dem.write_restart,
+                             [self.out / name for name in self.outputs])
+            self.say(f"checkpoint: increment {k} in {self.out / checkpoint.FOLDER}")
+
+    def checkpoint_state(self) -> tuple[dict, dict[str, np.ndarray]]:
+        """What a resumed run needs besides LIGGGHTS' restart file: values (JSON) and arrays."""
+        stages = [] if self.accelerator is None else self.accelerator.stages
+        return {"increments_done": self.increments_done, "ratio": self.ratio, "dem_time_s": self.dem.run_time,
+                "elapsed_s": time.perf_counter() - self.t0, "accelerator_stages": stages}, {}
+
+    def restore_state(self, values: dict, arrays: dict[str, np.ndarray]):
+        """The scene's values of :meth:`checkpoint_state` (before :meth:`open`)."""
+        self.increments_done, self.ratio = values["increments_done"], values["ratio"]
+        self.t0 = time.perf_counter() - values["elapsed_s"]
+
+    def resume(self, point: checkpoint.Point):
+        """Instead of :meth:`initialise`: the state of the checkpoint ``point``, the outputs
+        as they were then (LIGGGHTS' logs of the stopped run kept as liggghts.*.K)."""
+        self.restore_state(point.values, point.arrays)
+        k = point.increment
+        if self.root:
+            checkpoint.restore_outputs(point, self.out, list(self.outputs))
+            for name in ("liggghts.log", "liggghts.screen"):
+                if (self.out / name).is_file():
+                    os.replace(self.out / name, self.out / f"{name}.{k}")
+        self.comm.Barrier()
+        load = self.case.load
+        self.open(self.case.tube.straight_length - k * load.stroke / load.increments, point)
+        self.dem.run_time = point.values["dem_time_s"]
+        if self.accelerator is not None:
+            self.accelerator.stages = point.values["accelerator_stages"]
+        self.say(f"resume: from the checkpoint of increment {k} of {load.increments} ({point.folder}), "
+                 f"{self.dem.lmp.natoms} balls")
 
     def solve_increment(self, k: int, step: float) -> dict:
         """The piston advances by ``step`` (m), the filler relaxes, the state is recorded."""

@@ -10,7 +10,8 @@ from orchestrator.case import CaseError, load_case
 from orchestrator.supervisor import EXIT_BAD_INPUT, WORKER_BUG, WORKER_REPORTED
 
 
-def run_case(case_path: Path, out: Path) -> int:
+def run_case(case_path: Path, out: Path, resume: bool = False) -> int:
+    from orchestrator import checkpoint
     from orchestrator.output import write_json
     from orchestrator.scenes import DemScene, SceneError
 
@@ -23,7 +24,10 @@ def run_case(case_path: Path, out: Path) -> int:
         Scene = DemScene
     scene = Scene(case, case_path, out)
     try:
-        scene.initialise()
+        if resume:
+            scene.resume(checkpoint.latest(out))
+        else:
+            scene.initialise()
         scene.solve_increments()
         scene.finalise()
     except SceneError as e:
@@ -49,13 +53,14 @@ def main(argv=None) -> int:
     r = sub.add_parser("run")
     r.add_argument("case", type=Path)
     r.add_argument("--out", type=Path, required=True)
+    r.add_argument("--resume", action="store_true")
     d = sub.add_parser("dem-script")
     d.add_argument("deck", type=Path)
     d.add_argument("--log", type=Path, required=True)
     a = ap.parse_args(argv)
     try:
         if a.cmd == "run":
-            return run_case(a.case, a.out)
+            return run_case(a.case, a.out, a.resume)
         return dem_script(a.deck, a.log)
     except CaseError as e:
         print("\n".join(e.messages), file=sys.stderr)

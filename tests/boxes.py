@@ -8,7 +8,7 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
-from adapters.dem import BALL, Dem, contact_properties, damping_commands
+from adapters.dem import BALL, Dem, contact_properties, damping_commands, new_box
 from adapters.liggghts import Liggghts
 from meshes.tube import TriMesh
 from orchestrator.accelerator import Accelerator, AcceleratorSettings, Material
@@ -60,8 +60,8 @@ def open_box(out: Path, size, x: np.ndarray, radius: float, kn: float = 2e5, kt:
               workdir=out)
     pad = 4 * radius
     size = np.asarray(size, float)
-    dem.run_template("setup.in", processors="* * *", xlo=-pad, xhi=size[0] + pad, ylo=-pad, yhi=size[1] + pad,
-                     zlo=-pad, zhi=size[2] + pad, skin=0.4 * radius,
+    dem.run_template("setup.in", processors="* * *", box=new_box(-pad, size[0] + pad, -pad, size[1] + pad,
+                                                                  -pad, size[2] + pad), skin=0.4 * radius,
                      **contact_properties(kn, kt, gamma, gamma, friction, friction), timestep=dt, gravity=gravity,
                      thermo=10 ** 6)
     dem.define_pair_computes()

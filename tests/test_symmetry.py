@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from adapters.dem import BALL, SYMMETRY_WALL, Dem, contact_properties
+from adapters.dem import BALL, SYMMETRY_WALL, Dem, contact_properties, new_box
 from adapters.liggghts import Liggghts
 from meshes.tube import plane
 from orchestrator.case import parse_case
@@ -27,8 +27,8 @@ def scene(out, name: str, centres, walls: dict) -> Dem:
               workdir=out)
     mass = RHO * 4 / 3 * math.pi * R ** 3
     gamma = 2 * 0.3 * math.sqrt(2 * KN / mass)
-    dem.run_template("setup.in", processors="* * *", xlo=-0.01, xhi=0.01, ylo=-0.01, yhi=0.01, zlo=-0.01,
-                     zhi=0.01, skin=2e-4, **contact_properties(KN, KN, gamma, gamma, MU, MU), timestep=1e-7,
+    dem.run_template("setup.in", processors="* * *", box=new_box(-0.01, 0.01, -0.01, 0.01, -0.01, 0.01),
+                     skin=2e-4, **contact_properties(KN, KN, gamma, gamma, MU, MU), timestep=1e-7,
                      gravity=0.0, thermo=10 ** 6)
     dem.define_pair_computes()
     dem.set_walls(walls)

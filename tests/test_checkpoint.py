@@ -1,0 +1,161 @@
+"""Checkpoint and resume (orchestrator.checkpoint): a coupled run killed with SIGKILL at
+three points and resumed ends exactly as the uninterrupted run; a resume that cannot be
+honoured is refused with a message; a checkpoint interrupted while being written leaves
+the previous one valid."""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import tomllib
+
+import h5py
+import numpy as np
+import pytest
+
+from conftest import PYTHON, ROOT, cli, write_case
+from orchestrator import checkpoint
+from orchestrator.case import load_case
+
+INCREMENTS = 4
+
+
+def short_elbow() -> dict:
+    """cases/elbow-small.toml (half model, plastic, 10 mm leading plug) for 4 increments
+    of 2 mm: about 40 s."""
+    data = tomllib.loads((ROOT / "cases" / "elbow-small.toml").read_text())
+    data["load"].update(stroke="8 mm", increments=INCREMENTS)
+    return data
+
+
+def start(case, out):
+    env = dict(os.environ, PYTHONPATH=str(ROOT))
+    return subprocess.Popen([PYTHON, "-m", "orchestrator", "run", str(case), "--out", str(out)], cwd=ROOT,
+                            env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            start_new_session=True)
+
+
+def kill_after(case, out, marker: str, delay: float) -> str:
+    """Start a run, SIGKILL its process group ``delay`` s after a line containing
+    ``marker``; its output until then."""
+    proc = start(case, out)
+    seen = []
+    for line in proc.stdout:
+        seen.append(line)
+        if marker in line:
+            break
+    try:
+        proc.wait(timeout=delay)
+    except subprocess.TimeoutExpired:
+        os.killpg(proc.pid, signal.SIGKILL)
+    proc.wait()
+    proc.stdout.close()
+    return "".join(seen)
+
+
+def results(out) -> tuple[np.ndarray, np.ndarray]:
+    """Forming force per increment (N) and the last increment's displacement (mm)."""
+    with h5py.File(out / "history.h5") as f:
+        force = f["piston_force"][()]
+    with h5py.File(out / "tube.h5") as f:
+        u = f["Function/displacement"]
+        return force, u[sorted(u, key=float)[-1]][()]
+
+
+@pytest.fixture(scope="module")
+def short_case(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("checkpoint")
+    case = write_case(folder / "short-elbow.toml", short_elbow())
+    r = cli("run", case, "--out", folder / "reference")
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    return case, folder
+
+
+# Where each run is killed: after increment k's record line (before its checkpoint is
+# written) plus a delay drawn once from a seeded generator, so a kill lands anywhere from
+# the checkpoint's writing to the middle of the next increment.
+KILLS = [(k, float(d)) for k, d in zip((1, 2, 3), np.random.default_rng(7).uniform(0.0, 3.0, 3))]
+
+
+@pytest.mark.parametrize("increment, delay", KILLS)
+def test_a_killed_run_resumes_to_the_uninterrupted_result(short_case, increment, delay):
+    case, folder = short_case
+    out = folder / f"killed-{increment}"
+    kill_after(case, out, f"stroke {2 * increment:.2f} mm, bend", delay)
+    point = checkpoint.latest(out)
+    assert increment - 1 <= point.increment <= increment + 1 and point.increment < INCREMENTS
+    r = cli("run", case, "--out", out, "--resume")
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    assert f"resume: from the checkpoint of increment {point.increment} of {INCREMENTS}" in r.stdout
+    force, u = results(out)
+    ref_force, ref_u = results(folder / "reference")
+    assert len(force) == INCREMENTS
+    np.testing.assert_allclose(force, ref_force, rtol=1e-10, atol=0)
+    assert np.abs(u - ref_u).max() <= 1e-10 * np.abs(ref_u).max()
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "completed" and summary["increments_done"] == INCREMENTS
+
+
+def test_resume_refuses_a_changed_case(short_case, tmp_path):
+    case, folder = short_case
+    data = short_elbow()
+    data["tube"]["straight_length"] = "41 mm"
+    data["output"]["snapshot_every"] = 2          # output options may change
+    changed = write_case(tmp_path / "changed.toml", data)
+    r = cli("run", changed, "--out", folder / "reference", "--resume")
+    assert r.returncode == 2 and "tube.straight_length" in r.stderr and "Traceback" not in r.stderr
+    assert "snapshot_every" not in r.stderr
+    data["tube"]["straight_length"] = short_elbow()["tube"]["straight_length"]
+    r = cli("validate", write_case(tmp_path / "output-only.toml", data))
+    assert r.returncode == 0
+    point = checkpoint.latest(folder / "reference")
+    assert checkpoint.changes(point.case, json.loads(load_case(tmp_path / "output-only.toml").json())) == []
+
+
+@pytest.mark.parametrize("damage", ["none", "truncated", "foreign", "no-restart"])
+def test_resume_refuses_a_missing_or_damaged_checkpoint(short_case, tmp_path, damage):
+    import shutil
+
+    case, folder = short_case
+    out = tmp_path / "run"
+    if damage != "none":
+        shutil.copytree(folder / "reference" / checkpoint.FOLDER, out / checkpoint.FOLDER)
+        point = checkpoint.latest(out)
+        state = point.folder / "state.h5"
+        if damage == "truncated":
+            state.write_bytes(state.read_bytes()[:1000])
+        elif damage == "foreign":
+            with h5py.File(state, "a") as f:
+                f.attrs["format"] = "something else"
+        else:
+            point.dem.unlink()
+    r = cli("run", case, "--out", out, "--resume")
+    assert r.returncode == 2 and "--resume" in r.stderr and "Traceback" not in r.stderr, r.stderr
+
+
+def test_resume_of_a_dem_only_scene_is_refused(tmp_path):
+    r = cli("run", ROOT / "cases" / "compress.toml", "--out", tmp_path, "--resume")
+    assert r.returncode == 2 and "writes no checkpoints" in r.stderr
+
+
+def test_a_checkpoint_interrupted_while_written_leaves_the_last_one(tmp_path):
+    """checkpoint.write fails half-way (the LIGGGHTS file written, then an error):
+    ``latest`` still names the previous, complete checkpoint."""
+    (tmp_path / "history.h5").write_bytes(b"h")
+
+    def dem(path):
+        path.write_text("restart")
+    checkpoint.write(tmp_path, 1, {"scene": "elbow"}, {"k": 1}, {"a": np.arange(3.0)}, dem,
+                     [tmp_path / "history.h5"])
+
+    def broken(path):
+        path.write_text("half")
+        raise OSError("disk full")
+    with pytest.raises(OSError):
+        checkpoint.write(tmp_path, 2, {"scene": "elbow"}, {"k": 2}, {"a": np.arange(4.0)}, broken,
+                         [tmp_path / "history.h5"])
+    point = checkpoint.latest(tmp_path)
+    assert point.increment == 1 and point.values == {"k": 1}
+    np.testing.assert_array_equal(point.arrays["a"], np.arange(3.0))
+    assert point.dem.read_text() == "restart"
