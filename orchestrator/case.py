@@ -157,6 +157,8 @@ class Dem(Section):
     max_settle_time: float = Q("s", 0.1, gt=0, le=100)
     check_every: int = Field(2000, ge=10, le=10_000_000)
     seed: int = Field(15485863, ge=10001, le=2**31 - 1)
+    max_overlap: float = Field(0.4, gt=0, le=1.0, description="largest pair or wall overlap, fraction of the "
+                                                              "ball radius; above it an increment is cut back")
     mirrored_fill: bool = Field(False, description="full model: the packing's z < 0 half mirrors its z > 0 half "
                                                    "(to compare with the half model)")
 
@@ -170,6 +172,8 @@ class Load(Section):
                                                                    "fraction of the ball diameter")
     follow_steps: int = Field(50, ge=1, le=1_000_000, description="elbow: LIGGGHTS steps after each wall update")
     filler_pressure: float = Q("Pa", 0.0, ge=0, le=1e9)   # elbow: the punch face pre-compresses the filler to this
+    max_cutbacks: int = Field(4, ge=0, le=20, description="coupled scenes: halvings of a diverging increment "
+                                                          "in a row before the run stops")
 
 
 class Accelerator(Section):
@@ -251,6 +255,11 @@ class Case(BaseModel):
             if load.stroke >= tube.straight_length:
                 raise ValueError(f"load.stroke = {load.stroke * 1e3:g} mm: must be less than the straight_length "
                                  f"({tube.straight_length * 1e3:g} mm): the punch stays in the die's entry")
+            die_length = tube.bend_radius * tube.bend_angle + v["die"].exit_length
+            if load.stroke > die_length:
+                raise ValueError(f"load.stroke = {load.stroke * 1e3:g} mm: must be at most the die beyond the bend's "
+                                 f"start, tube.bend_radius × bend_angle + die.exit_length = {die_length * 1e3:.4g} mm "
+                                 "(the blank's front end would leave the die)")
         elif load.stroke >= 0.5 * tube.straight_length:
             raise ValueError(f"load.stroke = {load.stroke * 1e3:g} mm: must be less than half the "
                              f"straight_length ({tube.straight_length * 500:g} mm)")

@@ -34,7 +34,7 @@ from fem.material import Steel, choose_model
 from fem.tube import Tube, TubeSetup
 from meshes.blank import Blank
 from meshes.tube import Centreline, TriMesh, disc
-from orchestrator.scenes import DemScene, SceneError, model_block
+from orchestrator.scenes import DemScene, Divergence, SceneError, model_block
 
 PA_PER_MPA = 1e6
 PRECOMPRESS_STEPS = 20
@@ -84,6 +84,10 @@ class CoupledScene(DemScene):
         super().increment_done(k)
         self.xdmf = io.XDMFFile(self.comm, self.out / "tube.xdmf", "a")
 
+    def close(self):
+        self.xdmf.close()
+        super().close()
+
     def checkpoint_state(self) -> tuple[dict, dict[str, np.ndarray]]:
         values, arrays = super().checkpoint_state()
         values.update(fem_time=self.fem_time, fem_iterations=self.fem_iterations)
@@ -113,14 +117,19 @@ class CoupledScene(DemScene):
 
     def advance_tube(self, stroke: float, t0: float) -> dict:
         """The FEM increment to ``stroke`` (mm) under the loads set, begun at ``t0``
-        (perf_counter); its counts and time, or a SceneError with its last residuals."""
+        (perf_counter); its counts and time, or a Divergence with its last residuals."""
+        if self.faults.due("fem", self.increments_done + 1):
+            self.tube.loads[:] = np.nan
         inc = self.tube.advance(stroke)
         if not inc.converged:
             last = inc.reports[-1] if inc.reports else None
             history = "" if last is None else \
                 f"; last attempt's residuals (N): {', '.join(f'{r:.3g}' for r in last.history)}"
-            raise SceneError(f"FEM: the increment to stroke {stroke:.3f} mm did not converge "
-                             f"({inc.cutbacks} cutbacks, stopped at {inc.stroke:.3f} mm){history}")
+            raise Divergence("FEM Newton did not converge",
+                             f"the increment to stroke {stroke:.3f} mm ({inc.cutbacks} FEM cutbacks, stopped at "
+                             f"{inc.stroke:.3f} mm){history}")
+        if not np.isfinite(self.tube.solid.u.x.array).all():
+            raise Divergence("non-finite state", f"NaN or Inf in the tube's displacement at stroke {stroke:.3f} mm")
         dt = time.perf_counter() - t0
         self.fem_time += dt
         self.fem_iterations += inc.newton_iterations
@@ -165,17 +174,19 @@ class CoupledScene(DemScene):
 class BulgeScene(CoupledScene):
     """The ``bulge`` case: an elastic dolfinx tube, the filler compressed by the piston."""
 
+    loads = (np.zeros((0, 3)), np.zeros((0, 3)))     # wall contact points (m) and forces (N) the FEM got
+
     def tube_setup(self) -> TubeSetup:
         steel = self.steel()
         return TubeSetup(self.blank(), steel, choose_model(steel, large_rotations=False))
 
     # --- increments ------------------------------------------------------------------
 
-    def solve_increment(self, k: int, step: float) -> dict:
+    def solve_increment(self, k: int, stroke: float) -> dict:
         """Steps 1–4 of the module docstring."""
-        state = super().solve_increment(k, step)
+        state = super().solve_increment(k, stroke)
         fem = self.solve_tube(state["walls"])
-        self.swap_tube_wall(self.case.tube.straight_length - k * step)
+        self.swap_tube_wall(self.case.tube.straight_length - stroke)
         self.record_tube(k, fem)
         return state
 
@@ -276,7 +287,6 @@ class ElbowScene(CoupledScene):
     plug_offset = 0.0     # m: the punch face this far into the tube from its rear end
     follow_updates = 0    # wall updates so far
     precompression = None
-    last_row = None
 
     def open(self, piston_at: float | None = None, point=None):
         tube, die = self.case.tube, self.case.die
@@ -341,8 +351,8 @@ class ElbowScene(CoupledScene):
 
     # --- lifecycle --------------------------------------------------------------------
 
-    def initialise(self):
-        super().initialise()
+    def start(self):
+        super().start()
         self.precompress()
         self.walls = self.measure()["walls"]
         self.say(f"elbow: {self.dem.lmp.natoms} balls, FEM {self.tube.solid.V.dofmap.index_map.size_global * 3} "
@@ -354,14 +364,14 @@ class ElbowScene(CoupledScene):
         and the filler forces the next FEM increment is loaded with."""
         values, arrays = super().checkpoint_state()
         values.update(plug_offset=self.plug_offset, follow_updates=self.follow_updates,
-                      precompression=self.precompression, last_row=self.last_row)
+                      precompression=self.precompression)
         arrays.update({f"walls.{f.name}": getattr(self.walls, f.name) for f in fields(WallContacts)})
         return values, arrays
 
     def restore_state(self, values: dict, arrays: dict[str, np.ndarray]):
         super().restore_state(values, arrays)
         self.plug_offset, self.follow_updates = values["plug_offset"], values["follow_updates"]
-        self.precompression, self.last_row = values["precompression"], values["last_row"]
+        self.precompression = values["precompression"]
         self.walls = WallContacts(**{f.name: arrays[f"walls.{f.name}"] for f in fields(WallContacts)})
 
     def precompress(self):
@@ -400,28 +410,20 @@ class ElbowScene(CoupledScene):
         p = self.case.particles
         return self.case.mirror * self.dem.lmp.natoms * p.mass * 9.81
 
-    def solve_increments(self):
-        from tqdm import tqdm
-
+    def solve_increment(self, k: int, stroke: float) -> dict:
+        """Increment k to the punch stroke ``stroke`` (m), in the order of the class
+        docstring; the relaxed state checked (DemScene.check)."""
         load = self.case.load
-        step = load.stroke / load.increments
-        bar = tqdm(range(self.increments_done + 1, load.increments + 1), desc="elbow", unit="increment",
-                   initial=self.increments_done, total=load.increments, disable=not self.root)
-        for k in bar:
-            row = self.solve_increment(k, step)
-            self.increment_done(k)
-            bar.set_postfix_str(f"stroke {row['stroke'] * 1e3:.1f} mm, forming force {row['piston_force']:.4g} N")
-
-    def solve_increment(self, k: int, step: float) -> dict:
-        load = self.case.load
+        self.inject_liggghts_fault(k)
         before = self.wall_points()
-        fem = self.solve_tube(k * step)
+        fem = self.solve_tube(stroke)
         self.follow_tube(before, self.wall_points())
-        state = self.settle(f"increment {k}/{load.increments}", min_time=load.relax_time,
-                            max_time=max(load.relax_time, self.case.dem.max_settle_time))
+        label = f"increment {k} (stroke {stroke * 1e3:.4g} mm)"
+        state = self.settle(label, min_time=load.relax_time, max_time=max(load.relax_time, self.case.dem.max_settle_time))
+        self.check(label, state)
         self.walls = state["walls"]
         self.record_tube(k, fem)
-        return self.record_elbow(k, k * step, state, fem)
+        return self.record_elbow(k, stroke, state, fem)
 
     def solve_tube(self, stroke: float) -> dict:
         """The FEM increment to ``stroke`` (m) under the last DEM state's filler forces."""
@@ -526,14 +528,10 @@ class ElbowScene(CoupledScene):
         if self.root:
             self.history.append(row, position_mm=shape["position_mm"])
         self.last_row = row
-        if k in self.snapshot_increments():
+        load = self.case.load
+        if k % (self.case.output.snapshot_every or load.increments) == 0 or stroke >= load.stroke:
             self.write_particles(k, state)
         return row
-
-    def snapshot_increments(self) -> set[int]:
-        n = self.case.load.increments
-        every = self.case.output.snapshot_every or n
-        return {k for k in range(1, n + 1) if k % every == 0} | {n}
 
     def write_particles(self, k: int, state: dict):
         """Balls and the pair contact-force network as VTK (ParaView)."""

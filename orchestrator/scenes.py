@@ -23,6 +23,7 @@ from meshes.tube import Centreline, TriMesh, disc, plane, tube_wall
 from orchestrator import checkpoint
 from orchestrator.accelerator import Accelerator, AcceleratorSettings, Material
 from orchestrator.case import Case
+from orchestrator.faults import Faults
 from orchestrator.output import History, write_json
 from orchestrator.packing import random_cylinder_packing
 
@@ -94,6 +95,12 @@ class DemScene:
         self.t0 = time.perf_counter()
         self.history = History(self.out / "history.h5") if self.root else None
         self.increments_done = 0
+        self.stroke = 0.0                  # m, reached by the increments done
+        self.step = case.load.stroke / case.load.increments   # m, the next increment's stroke
+        self.cutbacks: list[dict] = []
+        self.balls = 0                     # LIGGGHTS' ball count after the fill
+        self.last_row: dict | None = None
+        self.faults = Faults()
         self.ratio = float("nan")
         self.dem: Dem | None = None
         self.accelerator: Accelerator | None = None
@@ -106,6 +113,14 @@ class DemScene:
     # --- initialise --------------------------------------------------------------
 
     def initialise(self):
+        """Start-up (:meth:`start`); a checkpointed scene then writes the checkpoint of
+        increment 0, where a cutback or a resume of increment 1 begins."""
+        self.start()
+        self.balls = self.dem.lmp.natoms
+        if self.checkpointed:
+            self.increment_done(0)
+
+    def start(self):
         self.open()
         self.fill()
         self.settle("settle")
@@ -262,7 +277,14 @@ class DemScene:
         """Dynamics and static solves (orchestrator.accelerator) to accelerator.tolerance."""
         acc = self.accelerator
         first = len(acc.stages)
-        result = acc.relax(max(1, round(max_time / self.case.timestep)), label)
+        try:
+            if self.faults.due("accelerator", self.increments_done + 1):
+                raise RuntimeError("injected fault (ORCHESTRATOR_FAULT)")
+            result = acc.relax(max(1, round(max_time / self.case.timestep)), label)
+        except (SceneError, KeyboardInterrupt):
+            raise
+        except Exception as e:
+            raise Divergence("accelerator failed", f"{label}: {type(e).__name__}: {e}") from e
         if self.root:
             for row in acc.stages[first:]:
                 self.history.append({"increment": self.increments_done, **row}, group="accelerator")
@@ -273,15 +295,100 @@ class DemScene:
         state["converged"] = result["converged"]
         return state
 
+    def check(self, label: str, state: dict):
+        """Raise :class:`Divergence` if the relaxed state ``state`` is not usable: NaN or
+        Inf in the balls' positions or velocities, balls lost from LIGGGHTS' box, a pair or
+        wall overlap above dem.max_overlap × the ball radius. Faults planned for this
+        increment (orchestrator.faults) are injected first."""
+        k, dem = self.increments_done + 1, self.dem
+        if self.faults.due("nan", k):
+            v = dem.velocities()
+            v[0] = np.nan
+            dem.set_velocities(v)
+        if self.faults.due("lost", k):
+            x = dem.positions()
+            x[0] = [self.domain()[1] + self.case.particles.diameter, 0.0, 0.0]
+            dem.set_positions(x)
+            dem.run(1)
+        if self.faults.due("overlap", k):
+            x = dem.positions()
+            x[1] = x[0] + [0.0, 0.0, 1.4 * self.case.particles.diameter / 2]
+            dem.set_positions(x)
+            state.update(self.measure())
+        if dem.lmp.natoms < self.balls:
+            raise Divergence("particles lost", f"{label}: {self.balls - dem.lmp.natoms} of {self.balls} balls left "
+                                               "LIGGGHTS' box")
+        if not (np.isfinite(dem.positions()).all() and np.isfinite(dem.velocities()).all()):
+            raise Divergence("non-finite state", f"{label}: NaN or Inf in the balls' positions or velocities")
+        overlaps = np.r_[state["pairs"].overlap, state["walls"].overlap, 0.0]
+        largest = overlaps.max() / (self.case.particles.diameter / 2)
+        if largest > self.case.dem.max_overlap:
+            raise Divergence("overlap above limit", f"{label}: an overlap of {largest:.3g} × the ball radius "
+                                                    f"(dem.max_overlap = {self.case.dem.max_overlap:g})")
+
+    def inject_liggghts_fault(self, k: int):
+        if self.faults.due("liggghts", k):
+            self.dem.lmp.command("fix injected all no_such_fix_style")
+
     # --- increments --------------------------------------------------------------
 
     def solve_increments(self):
+        """Increments to the full stroke, each of ``step`` (load.stroke / load.increments).
+        A checkpointed scene cuts an increment that diverges back (:meth:`cut_back`) and
+        grows the step again by 1.5 after each success, as ABAQUS does; elsewhere a
+        divergence ends the run."""
         if self.case.scene == "settle":
             return
+        from tqdm import tqdm
+
         load = self.case.load
-        for k in range(self.increments_done + 1, load.increments + 1):
-            self.solve_increment(k, load.stroke / load.increments)
+        nominal = load.stroke / load.increments
+        mm = 1e3
+        bar = tqdm(total=round(load.stroke * mm, 6), initial=round(self.stroke * mm, 6), unit="mm",
+                   desc=self.case.scene, disable=not self.root,
+                   bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.2f}/{total:.2f} mm [{elapsed}<{remaining}"
+                              "{postfix}]")
+        cuts = 0
+        while self.stroke < load.stroke * (1 - 1e-9):
+            k = self.increments_done + 1
+            target = min(self.stroke + self.step, load.stroke)
+            if load.stroke - target < 1e-6 * nominal:
+                target = load.stroke
+            try:
+                self.solve_increment(k, target)
+            except Divergence as e:
+                if not self.checkpointed:
+                    raise
+                cuts += 1
+                self.cut_back(k, target, e, cuts)
+                continue
+            cuts = 0
+            bar.update(round((target - self.stroke) * mm, 6))
+            self.stroke = target
+            self.step = min(nominal, 1.5 * self.step)
             self.increment_done(k)
+            bar.set_postfix_str(f"increment {k}, forming force {self.last_row['piston_force']:.4g} N")
+        bar.close()
+
+    def cut_back(self, k: int, target: float, error: Divergence, cuts: int):
+        """Increment k towards ``target`` (m) diverged: back to the last checkpoint, the step
+        halved, the cutback in history group ``cutbacks``; a SceneError naming the cause
+        once load.max_cutbacks are exceeded in a row."""
+        load = self.case.load
+        row = {"increment": k, "stroke_from": self.stroke, "stroke_to": target, "cause": error.cause,
+               "message": str(error), "in_a_row": cuts}
+        self.say(f"cutback: increment {k} ({self.stroke * 1e3:.3f} → {target * 1e3:.3f} mm): {error}")
+        point = checkpoint.latest(self.out)
+        if cuts > load.max_cutbacks:
+            raise SceneError(f"{error.cause} in increment {k} at stroke {self.stroke * 1e3:.3f} mm after "
+                             f"{load.max_cutbacks} cutbacks ({error}); last good checkpoint: increment "
+                             f"{point.increment} in {point.folder}")
+        step, cutbacks = self.step / 2, self.cutbacks + [row]
+        self.close()
+        self.resume(point)
+        self.step, self.cutbacks = step, cutbacks
+        if self.root:
+            self.history.append(row, group="cutbacks")
 
     def increment_done(self, k: int):
         """Count increment k as done and write summary.json as it stands (status "running"),
@@ -292,48 +399,57 @@ class DemScene:
         if self.root:
             write_json(self.out / "summary.json", summary)
         if self.checkpointed:
+            t = time.perf_counter()
             values, arrays = self.checkpoint_state()
             checkpoint.write(self.out, k, json.loads(self.case.json()), values, arrays, self.dem.write_restart,
                              [self.out / name for name in self.outputs])
-            self.say(f"checkpoint: increment {k} in {self.out / checkpoint.FOLDER}")
+            self.say(f"checkpoint: increment {k} in {self.out / checkpoint.FOLDER} ({time.perf_counter() - t:.2f} s)")
 
     def checkpoint_state(self) -> tuple[dict, dict[str, np.ndarray]]:
         """What a resumed run needs besides LIGGGHTS' restart file: values (JSON) and arrays."""
         stages = [] if self.accelerator is None else self.accelerator.stages
-        return {"increments_done": self.increments_done, "ratio": self.ratio, "dem_time_s": self.dem.run_time,
-                "elapsed_s": time.perf_counter() - self.t0, "accelerator_stages": stages}, {}
+        return {"increments_done": self.increments_done, "stroke": self.stroke, "step": self.step,
+                "cutbacks": self.cutbacks, "balls": self.balls, "last_row": self.last_row, "ratio": self.ratio,
+                "dem_time_s": self.dem.run_time, "elapsed_s": time.perf_counter() - self.t0,
+                "accelerator_stages": stages}, {}
 
     def restore_state(self, values: dict, arrays: dict[str, np.ndarray]):
         """The scene's values of :meth:`checkpoint_state` (before :meth:`open`)."""
         self.increments_done, self.ratio = values["increments_done"], values["ratio"]
+        self.stroke, self.step, self.cutbacks = values["stroke"], values["step"], values["cutbacks"]
+        self.balls, self.last_row = values["balls"], values["last_row"]
         self.t0 = time.perf_counter() - values["elapsed_s"]
 
     def resume(self, point: checkpoint.Point):
         """Instead of :meth:`initialise`: the state of the checkpoint ``point``, the outputs
-        as they were then (LIGGGHTS' logs of the stopped run kept as liggghts.*.K)."""
+        as they were then (LIGGGHTS' logs until then kept as liggghts.*.K)."""
         self.restore_state(point.values, point.arrays)
         k = point.increment
         if self.root:
             checkpoint.restore_outputs(point, self.out, list(self.outputs))
             for name in ("liggghts.log", "liggghts.screen"):
+                kept = [self.out / f"{name}.{k}{'' if n == 0 else f'-{n}'}" for n in range(1000)]
                 if (self.out / name).is_file():
-                    os.replace(self.out / name, self.out / f"{name}.{k}")
+                    os.replace(self.out / name, next(p for p in kept if not p.exists()))
         self.comm.Barrier()
         load = self.case.load
-        self.open(self.case.tube.straight_length - k * load.stroke / load.increments, point)
+        self.open(self.case.tube.straight_length - self.stroke, point)
         self.dem.run_time = point.values["dem_time_s"]
         if self.accelerator is not None:
             self.accelerator.stages = point.values["accelerator_stages"]
-        self.say(f"resume: from the checkpoint of increment {k} of {load.increments} ({point.folder}), "
-                 f"{self.dem.lmp.natoms} balls")
+        self.say(f"resume: from the checkpoint of increment {k} ({point.folder}), stroke "
+                 f"{self.stroke * 1e3:.3f} of {load.stroke * 1e3:.3f} mm, {self.dem.lmp.natoms} balls")
 
-    def solve_increment(self, k: int, step: float) -> dict:
-        """The piston advances by ``step`` (m), the filler relaxes, the state is recorded."""
+    def solve_increment(self, k: int, stroke: float) -> dict:
+        """The piston advances to ``stroke`` (m), the filler relaxes, the state is checked
+        and recorded."""
         case, load = self.case, self.case.load
-        self.move_piston(step)
-        state = self.settle(f"increment {k}/{load.increments}", min_time=load.relax_time,
-                            max_time=max(load.relax_time, case.dem.max_settle_time))
-        self.record(k * step, state)
+        self.inject_liggghts_fault(k)
+        self.move_piston(stroke - self.stroke)
+        label = f"increment {k} (stroke {stroke * 1e3:.4g} mm)"
+        state = self.settle(label, min_time=load.relax_time, max_time=max(load.relax_time, case.dem.max_settle_time))
+        self.check(label, state)
+        self.record(stroke, state)
         return state
 
     def move_piston(self, distance: float):
@@ -380,6 +496,7 @@ class DemScene:
                  f"bottom force {-bottom[0]:.4g} N, wall mean pressure {pressure.mean():.4g} Pa")
         if self.root:
             self.history.append(row, bin_centres=0.5 * (edges[1:] + edges[:-1]))
+        self.last_row = row
 
     # --- finalise ----------------------------------------------------------------
 
@@ -400,6 +517,8 @@ class DemScene:
                                            "(pair and wall contacts), as YADE's unbalancedForce",
             "mpi_ranks": self.comm.size,
             "accelerator_stages": self.accelerator_summary(),
+            "cutbacks": {"count": len(self.cutbacks), "causes": sorted({c["cause"] for c in self.cutbacks}),
+                         "max_in_a_row": self.case.load.max_cutbacks},
             "model": model_block(self.case),
         }
 
@@ -420,6 +539,10 @@ class DemScene:
                                        "(one undamped step)" if self.case.accelerator.write_history else
                                        "eq. 3.1 with write_history = false: history frozen")}
 
+    def close(self):
+        """Close LIGGGHTS (a cutback reopens it from a checkpoint)."""
+        self.dem.lmp.close()
+
     def finalise(self):
         summary = self.summary()
         if self.root:
@@ -434,3 +557,11 @@ class DemScene:
 
 class SceneError(RuntimeError):
     """A scene that cannot go on, with a message for the user."""
+
+
+class Divergence(SceneError):
+    """An increment gone wrong in a way a smaller one may avoid; ``cause`` names it."""
+
+    def __init__(self, cause: str, detail: str):
+        super().__init__(f"{cause}: {detail}")
+        self.cause = cause

@@ -67,6 +67,9 @@ BAD = {
     "elbow without a bend": (edit(None, "scene", "elbow"), "tube.bend_angle"),
     "elbow stroke past the blank": (lambda d: (d.update(scene="elbow"), d["tube"].update(bend_angle="90 deg", bend_radius="45 mm"),
                                                d["load"].update(stroke="20 mm")), "load.stroke"),
+    "elbow stroke past the die's exit": (lambda d: (d.update(scene="elbow"), d["tube"].update(
+        bend_angle="10 deg", bend_radius="45 mm", straight_length="40 mm"), d.setdefault("die", {}).update(exit_length="1 mm"),
+        d["load"].update(stroke="12 mm")), "die.exit_length"),
     "negative die clearance": (edit("die", "clearance", "-1 mm"), "die.clearance"),
     "die penalty with wrong unit": (edit("die", "penalty", "1e13 N/m^2"), "die.penalty"),
     "filler stiffness negative": (edit("fem", "filler_stiffness", "-1 N/m^3"), "fem.filler_stiffness"),
@@ -96,6 +99,13 @@ def test_run_refuses_bad_case_before_any_solver(tmp_path):
     r = cli("run", path, "--out", out)
     assert r.returncode == 2 and "particles.diameter" in r.stderr
     assert not out.exists()
+
+
+def test_run_refuses_an_output_folder_it_cannot_write(tmp_path):
+    locked = tmp_path / "locked"
+    locked.write_text("a file, not a folder")
+    r = cli("run", write_case(tmp_path / "ok.toml", BASE), "--out", locked / "out")
+    assert r.returncode == 2 and "--out" in r.stderr and "Traceback" not in r.stderr
 
 
 def test_not_toml_and_missing_file(tmp_path):

@@ -1,7 +1,9 @@
-"""Checkpoint and resume (orchestrator.checkpoint): a coupled run killed with SIGKILL at
-three points and resumed ends exactly as the uninterrupted run; a resume that cannot be
-honoured is refused with a message; a checkpoint interrupted while being written leaves
-the previous one valid."""
+"""Checkpoint, resume and cutback (orchestrator.checkpoint, DemScene.cut_back): a coupled
+run killed with SIGKILL at three points and resumed ends exactly as the uninterrupted
+run; a resume that cannot be honoured is refused with a message; a checkpoint
+interrupted while being written leaves the previous one valid; faults injected in the
+real solvers (orchestrator.faults) are cut back and recorded, or stop the run with
+their cause and a resumable checkpoint."""
 from __future__ import annotations
 
 import json
@@ -87,7 +89,7 @@ def test_a_killed_run_resumes_to_the_uninterrupted_result(short_case, increment,
     assert increment - 1 <= point.increment <= increment + 1 and point.increment < INCREMENTS
     r = cli("run", case, "--out", out, "--resume")
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
-    assert f"resume: from the checkpoint of increment {point.increment} of {INCREMENTS}" in r.stdout
+    assert f"resume: from the checkpoint of increment {point.increment} (" in r.stdout
     force, u = results(out)
     ref_force, ref_u = results(folder / "reference")
     assert len(force) == INCREMENTS
@@ -159,3 +161,61 @@ def test_a_checkpoint_interrupted_while_written_leaves_the_last_one(tmp_path):
     assert point.increment == 1 and point.values == {"k": 1}
     np.testing.assert_array_equal(point.arrays["a"], np.arange(3.0))
     assert point.dem.read_text() == "restart"
+
+
+def run_with_faults(case, out, faults: str, env_extra: dict | None = None):
+    env = dict(os.environ, ORCHESTRATOR_FAULT=faults, **(env_extra or {}))
+    return cli("run", case, "--out", out, env=env)
+
+
+def test_each_divergence_is_cut_back_recorded_and_the_run_completes(short_case):
+    """NaN in LIGGGHTS, a ball lost, an overlap above the limit and a FEM Newton failure,
+    one per increment: each increment is restored from the last checkpoint and halved,
+    each cutback is in history.h5 and summary.json, the run reaches the full stroke."""
+    case, folder = short_case
+    out = folder / "faults"
+    r = run_with_faults(case, out, "nan@1,lost@2,overlap@3,fem@4")
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    causes = ["non-finite state", "particles lost", "overlap above limit", "FEM Newton did not converge"]
+    with h5py.File(out / "history.h5") as f:
+        assert [c.decode() for c in f["cutbacks/cause"][()]] == causes
+        assert list(f["cutbacks/increment"][()]) == [1, 2, 3, 4]
+        stroke = f["stroke"][()]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "completed" and summary["cutbacks"]["count"] == 4
+    assert stroke[-1] == pytest.approx(8e-3) and stroke[0] == pytest.approx(1e-3)   # the first increment halved
+    ref_force, _ = results(folder / "reference")
+    assert summary["forming_force_N"] == pytest.approx(ref_force[-1], rel=0.05)
+
+
+def test_a_divergence_that_persists_stops_with_its_cause_and_a_resumable_checkpoint(short_case, tmp_path):
+    case, folder = short_case
+    data = short_elbow()
+    data["load"]["max_cutbacks"] = 1
+    stubborn = write_case(tmp_path / "stubborn.toml", data)
+    out = tmp_path / "run"
+    r = run_with_faults(stubborn, out, "fem@2+")
+    assert r.returncode == 1 and "Traceback" not in r.stderr
+    assert "FEM Newton did not converge in increment 2" in r.stderr and "last good checkpoint: increment 1" in r.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "failed" and "FEM Newton did not converge" in summary["reason"]
+    assert checkpoint.latest(out).increment == 1
+
+
+def test_a_liggghts_error_mid_run_exits_1_and_the_run_resumes(short_case):
+    """A command LIGGGHTS refuses at increment 3: its ERROR text, exit 1, summary failed;
+    --resume after the cause is gone ends as the uninterrupted run."""
+    case, folder = short_case
+    out = folder / "liggghts-error"
+    r = run_with_faults(case, out, "liggghts@3")
+    assert r.returncode == 1 and "ERROR" in r.stderr and "no_such_fix_style" in r.stderr + r.stdout
+    assert "Traceback" not in r.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "failed" and "ERROR" in summary["reason"]
+    assert checkpoint.latest(out).increment == 2
+    r = cli("run", case, "--out", out, "--resume")
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    force, u = results(out)
+    ref_force, ref_u = results(folder / "reference")
+    np.testing.assert_allclose(force, ref_force, rtol=1e-10, atol=0)
+    assert np.abs(u - ref_u).max() <= 1e-10 * np.abs(ref_u).max()

@@ -40,7 +40,7 @@ def run_elbow(out, symmetry: str):
     scene.initialise()
     forces = []
     for k in (1, 2):
-        forces.append(scene.solve_increment(k, 2e-3)["piston_force"])
+        forces.append(scene.solve_increment(k, k * 2e-3)["piston_force"])
         scene.increment_done(k)
     front = scene.walls.mesh == scene.dem.wall_index("front")
     plug = (scene.walls.point[front], -scene.walls.force[front])

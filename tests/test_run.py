@@ -164,7 +164,7 @@ def test_a_killed_run_keeps_the_summary_of_its_last_increment(tmp_path):
     front = subprocess.Popen([PYTHON, "-m", "orchestrator", "run", str(case), "--out", str(tmp_path / "out")],
                              cwd=ROOT, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     for line in front.stdout:
-        if line.startswith("increment 2/2"):
+        if line.startswith("increment 2 ("):
             break
     worker = int(subprocess.run(["pgrep", "-P", str(front.pid)], capture_output=True, text=True).stdout.split()[0])
     os.kill(worker, signal.SIGKILL)
