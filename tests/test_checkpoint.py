@@ -219,3 +219,19 @@ def test_a_liggghts_error_mid_run_exits_1_and_the_run_resumes(short_case):
     ref_force, ref_u = results(folder / "reference")
     np.testing.assert_allclose(force, ref_force, rtol=1e-10, atol=0)
     assert np.abs(u - ref_u).max() <= 1e-10 * np.abs(ref_u).max()
+
+
+def test_an_accelerator_failure_is_cut_back(short_case, tmp_path):
+    """The accelerator's relaxation fails in increment 2 (eq. 3.2): cut back from the
+    checkpoint of increment 1 with the accelerator reopened, and the run completes."""
+    data = short_elbow()
+    data["load"].update(stroke="4 mm", increments=2)
+    data["accelerator"] = {"mode": "eq3.2"}
+    case = write_case(tmp_path / "accelerated.toml", data)
+    out = tmp_path / "run"
+    r = run_with_faults(case, out, "accelerator@2")
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    with h5py.File(out / "history.h5") as f:
+        assert [c.decode() for c in f["cutbacks/cause"][()]] == ["accelerator failed"]
+        assert f["stroke"][-1] == pytest.approx(4e-3)
+    assert json.loads((out / "summary.json").read_text())["status"] == "completed"
