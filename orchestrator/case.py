@@ -25,6 +25,9 @@ EXAMPLES = {"m": "30 mm", "kg/m^3": "7800 kg/m^3", "N/m": "2e5 N/m", "Pa": "193 
 SCENES = ("settle", "compress", "bulge", "elbow")
 
 
+# Largest in-plane aspect ratio (along / around, either way) of the blank's FEM elements.
+ELEMENT_ASPECT = 10.0
+
 class CaseError(ValueError):
     """A case file that cannot be run; ``messages`` lists every problem found."""
 
@@ -273,6 +276,15 @@ class Case(BaseModel):
             if v["scene"] not in ("bulge", "elbow"):
                 raise ValueError(f"symmetry = \"half\": for the coupled scenes (bulge, elbow), not {v['scene']}; "
                                  "use symmetry = \"full\"")
+        if v["scene"] in ("bulge", "elbow") and v["fem"].along is not None:
+            width, length = math.pi * tube.outer_diameter / v["fem"].around, tube.straight_length / v["fem"].along
+            if not 1 / ELEMENT_ASPECT <= length / width <= ELEMENT_ASPECT:
+                lo, hi = (max(1, math.ceil(tube.straight_length / (width * ELEMENT_ASPECT))),
+                          math.floor(tube.straight_length * ELEMENT_ASPECT / width))
+                raise ValueError(f"fem.along = {v['fem'].along}: elements {length * 1e3:.3g} mm along against "
+                                 f"{width * 1e3:.3g} mm around (fem.around = {v['fem'].around}), an aspect ratio of "
+                                 f"{length / width:.3g}; allowed 1/{ELEMENT_ASPECT:g} to {ELEMENT_ASPECT:g}, i.e. "
+                                 f"along = {lo} to {hi}")
         if v["scene"] != "elbow" and tube.bend_angle > 0:
             raise ValueError(f"tube.bend_angle > 0: the {v['scene']} scene needs a straight tube (bend_angle = 0)")
         return v
@@ -308,6 +320,28 @@ class Case(BaseModel):
         volume = math.pi * self.tube.bore_radius ** 2 * self.tube.straight_length / halves
         n = max(1, round(self.particles.fill_fraction * volume / (math.pi * self.particles.diameter ** 3 / 6)))
         return 2 * n if self.mirrored else n
+
+
+    @property
+    def fem_along(self) -> int:
+        """FEM elements along the blank: fem.along, default about as long as wide."""
+        width = math.pi * self.tube.outer_diameter / self.fem.around
+        return self.fem.along or max(1, round(self.tube.straight_length / width))
+
+    def output_bytes(self) -> int:
+        """An upper estimate of the run's outputs on disk (bytes), from sizes measured on
+        the elbow runs, doubled: per ball 0.6 kB per particle snapshot and 0.5 kB in each
+        of the two checkpoints that exist while one is renamed; per FEM vertex 50 B per
+        increment (tube.h5, copied into the checkpoints); 0.5 MB of history and LIGGGHTS
+        log per increment; increments counted twice for cutbacks."""
+        balls, increments = self.particle_count, 2 * self.load.increments
+        vertices = 0
+        if self.scene in ("bulge", "elbow"):
+            vertices = 2 * (self.fem.around // self.mirror + 1) * (self.fem_along + 1)
+        snapshots = 2 + (increments // self.output.snapshot_every if self.output.snapshot_every else 0)
+        estimate = (snapshots * 600 * balls + 2 * 500 * balls + 3 * increments * 50 * vertices
+                    + increments * 500_000 + 10_000_000)
+        return 2 * estimate
 
 
 def _field_unit(loc: list[str]) -> str | None:

@@ -70,6 +70,18 @@ def _validate(case: Path) -> int:
     return EXIT_OK
 
 
+def _check_disk(case_path: Path, out: Path) -> int:
+    """Free space in ``out`` for the run's outputs (Case.output_bytes)."""
+    import shutil
+
+    need, free = load_case(case_path).output_bytes(), shutil.disk_usage(out).free
+    if free < need:
+        _report(f"--out {out}: {free / 1e6:.0f} MB free, the outputs of {case_path} need up to about "
+                f"{need / 1e6:.0f} MB; free some space or choose another folder")
+        return EXIT_BAD_INPUT
+    return EXIT_OK
+
+
 def _check_resume(case_path: Path, out: Path) -> int:
     """A resumable run: a coupled scene, a complete checkpoint of this tool in ``out``,
     the same case apart from checkpoint.SAFE_SECTIONS."""
@@ -178,10 +190,11 @@ def main(argv=None) -> int:
         except OSError as e:
             _report(f"--out {out}: cannot write there ({e.strerror or 'not writable'})")
             return EXIT_BAD_INPUT
-        if a.resume:
+        code = _check_disk(a.case, out)
+        if code == EXIT_OK and a.resume:
             code = _check_resume(a.case, out)
-            if code != EXIT_OK:
-                return code
+        if code != EXIT_OK:
+            return code
         return _supervise(["run", str(a.case), "--out", str(out)] + (["--resume"] if a.resume else []),
                           [out / "liggghts.screen", out / "liggghts.log"], out)
     if a.cmd == "compare":

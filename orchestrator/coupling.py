@@ -52,9 +52,8 @@ class CoupledScene(DemScene):
 
     def blank(self) -> Blank:
         f, tube = self.case.fem, self.case.tube
-        along = f.along or max(1, round(tube.straight_length / (math.pi * tube.outer_diameter / f.around)))
         return Blank(tube.outer_diameter / 2 / MM, tube.wall_thickness / MM, tube.straight_length / MM,
-                     around=f.around, along=along, half=self.case.half)
+                     around=f.around, along=self.case.fem_along, half=self.case.half)
 
     def steel(self) -> Steel:
         f = self.case.fem

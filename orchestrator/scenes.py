@@ -363,11 +363,11 @@ class DemScene:
                 self.cut_back(k, target, e, cuts)
                 continue
             cuts = 0
+            bar.set_postfix_str(f"increment {k}, forming force {self.last_row['piston_force']:.4g} N", refresh=False)
             bar.update(round((target - self.stroke) * mm, 6))
             self.stroke = target
             self.step = min(nominal, 1.5 * self.step)
             self.increment_done(k)
-            bar.set_postfix_str(f"increment {k}, forming force {self.last_row['piston_force']:.4g} N")
         bar.close()
 
     def cut_back(self, k: int, target: float, error: Divergence, cuts: int):

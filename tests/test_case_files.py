@@ -70,6 +70,8 @@ BAD = {
     "elbow stroke past the die's exit": (lambda d: (d.update(scene="elbow"), d["tube"].update(
         bend_angle="10 deg", bend_radius="45 mm", straight_length="40 mm"), d.setdefault("die", {}).update(exit_length="1 mm"),
         d["load"].update(stroke="12 mm")), "die.exit_length"),
+    "fem elements too long for their width": (lambda d: d.update(scene="bulge", fem={"around": 256, "along": 1}),
+                                              "fem.along"),
     "negative die clearance": (edit("die", "clearance", "-1 mm"), "die.clearance"),
     "die penalty with wrong unit": (edit("die", "penalty", "1e13 N/m^2"), "die.penalty"),
     "filler stiffness negative": (edit("fem", "filler_stiffness", "-1 N/m^3"), "fem.filler_stiffness"),

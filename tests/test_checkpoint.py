@@ -235,3 +235,11 @@ def test_an_accelerator_failure_is_cut_back(short_case, tmp_path):
         assert [c.decode() for c in f["cutbacks/cause"][()]] == ["accelerator failed"]
         assert f["stroke"][-1] == pytest.approx(4e-3)
     assert json.loads((out / "summary.json").read_text())["status"] == "completed"
+
+
+def test_the_disk_estimate_bounds_what_a_run_wrote(short_case):
+    """Case.output_bytes (checked against the free space before a run starts) is above
+    what the short elbow's run wrote, and not absurdly so."""
+    case, folder = short_case
+    written = sum(p.stat().st_size for p in (folder / "reference").rglob("*") if p.is_file())
+    assert written < load_case(case).output_bytes() < 50 * written
