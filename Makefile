@@ -38,7 +38,7 @@ compress: setup
 bulge: setup
 	$(PYTHON) -m orchestrator run cases/bulge.toml --out runs/bulge
 
-# Push-bending to a 90° elbow (coarse: ~10k balls, 32 elements around).
+# Push-bending to a 90° elbow (coarse: 10,064 balls in the half model, 32 elements around; about 25 min).
 elbow: setup
 	$(PYTHON) -m orchestrator run cases/elbow.toml --out runs/elbow
 

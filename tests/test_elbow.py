@@ -15,11 +15,12 @@ ROOT = __import__("pathlib").Path(__file__).resolve().parent.parent
 
 
 def small_elbow() -> dict:
-    """cases/elbow.toml on a 40 mm blank (about 3,900 balls), elastic, 4 mm of stroke;
+    """cases/elbow.toml on a 40 mm blank with 2 mm balls (about 3,900), elastic, 4 mm of stroke;
     the filler pressed to 1 MPa first, a 3 mm leading plug in the front end (with the
     case's 10 mm one this elastic blank's second increment stalls, see the README)."""
     data = tomllib.loads((ROOT / "cases" / "elbow.toml").read_text())
     data["tube"]["straight_length"] = "40 mm"
+    data["particles"]["diameter"] = "2 mm"
     data["die"]["leading_plug"] = "3 mm"
     data["load"].update(stroke="4 mm", increments=2)
     data["fem"].update(along=12)
