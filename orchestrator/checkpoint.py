@@ -95,8 +95,9 @@ def write(run: Path, increment: int, case: dict, values: dict, arrays: dict[str,
             shutil.rmtree(old, ignore_errors=True)
 
 
-def latest(run: Path) -> Point:
-    """The newest complete checkpoint of the run in ``run``."""
+def latest(run: Path, arrays: bool = True) -> Point:
+    """The newest complete checkpoint of the run in ``run``; without its arrays if not
+    ``arrays`` (a check of what it is, before a resume)."""
     root = Path(run) / FOLDER
     pointer = root / "latest"
     if not pointer.is_file():
@@ -112,12 +113,12 @@ def latest(run: Path) -> Point:
                 raise CheckpointError(f"--resume: {state} is not a checkpoint of this tool ({FORMAT!r})")
             increment = int(f.attrs["increment"])
             case, values = json.loads(f.attrs["case"]), json.loads(f.attrs["values"])
-            arrays = {key: f[key][()] for key in f}
+            data = {key: f[key][()] for key in f} if arrays else {}
     except (OSError, KeyError, ValueError) as e:
         if isinstance(e, CheckpointError):
             raise
         raise CheckpointError(f"--resume: {state} cannot be read ({e})") from None
-    return Point(folder, increment, case, values, arrays)
+    return Point(folder, increment, case, values, data)
 
 
 def _flat(data: dict, prefix: str = "") -> dict:

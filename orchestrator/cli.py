@@ -95,7 +95,7 @@ def _check_resume(case_path: Path, out: Path) -> int:
                 "and elbow do); run it again without --resume")
         return EXIT_BAD_INPUT
     try:
-        point = checkpoint.latest(out)
+        point = checkpoint.latest(out, arrays=False)
     except checkpoint.CheckpointError as e:
         _report(str(e))
         return EXIT_BAD_INPUT

@@ -378,11 +378,12 @@ class DemScene:
         row = {"increment": k, "stroke_from": self.stroke, "stroke_to": target, "cause": error.cause,
                "message": str(error), "in_a_row": cuts}
         self.say(f"cutback: increment {k} ({self.stroke * 1e3:.3f} → {target * 1e3:.3f} mm): {error}")
-        point = checkpoint.latest(self.out)
         if cuts > load.max_cutbacks:
+            point = checkpoint.latest(self.out, arrays=False)
             raise SceneError(f"{error.cause} in increment {k} at stroke {self.stroke * 1e3:.3f} mm after "
                              f"{load.max_cutbacks} cutbacks ({error}); last good checkpoint: increment "
                              f"{point.increment} in {point.folder}")
+        point = checkpoint.latest(self.out)
         step, cutbacks = self.step / 2, self.cutbacks + [row]
         self.close()
         self.resume(point)
