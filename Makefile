@@ -13,7 +13,7 @@ DEBIAN_PACKAGES = liggghts libliggghts-dev liggghts-doc python3-dolfinx python3-
 	python3-pytest python3-tqdm python3-pint python3-pydantic openmpi-bin libopenblas0-pthread
 STAMP = .cache/setup.stamp
 
-.PHONY: setup run test settle compress bulge compare-bulge elbow elbow-paper compare-elbow elbow-small compare-half tradeoff tradeoff-elbow settle-mpi bench-accel validate-fem push-bend perf-fem clean
+.PHONY: setup run test settle compress bulge compare-bulge elbow elbow-paper compare-elbow elbow-small compare-half tradeoff tradeoff-elbow settle-mpi elbow-mpi mpi-small bench-accel validate-fem push-bend perf-fem clean
 setup: $(STAMP)
 $(STAMP): Makefile
 	@missing=$$(for p in $(DEBIAN_PACKAGES); do dpkg-query -W -f='$${Status}\n' $$p 2>/dev/null \
@@ -93,6 +93,16 @@ tradeoff-elbow: setup
 
 settle-mpi: setup
 	mpirun -np $(NP) $(PYTHON) -m orchestrator run cases/settle.toml --out runs/settle-mpi
+
+# The elbow on NP ranks (LIGGGHTS domain-decomposed, dolfinx on a partitioned mesh).
+elbow-mpi: setup
+	mpirun -np $(NP) $(PYTHON) -m orchestrator run cases/elbow.toml --out runs/elbow-mpi
+
+# The short elbow serial and on NP ranks, one after the other, side by side (about 4 minutes).
+mpi-small: setup
+	$(PYTHON) -m orchestrator run cases/elbow-small.toml --out runs/mpi-small/np1
+	mpirun -np $(NP) $(PYTHON) -m orchestrator run cases/elbow-small.toml --out runs/mpi-small/np$(NP)
+	$(PYTHON) -m orchestrator compare runs/mpi-small/np1 runs/mpi-small/np$(NP) --out runs/mpi-small/compare.png
 
 # The accelerator against tuned pure LIGGGHTS at N = 2k, 10k, 40k (long: ~1 h; not a CI test).
 bench-accel: setup

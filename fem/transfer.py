@@ -30,7 +30,7 @@ def nodal_forces(V, points: np.ndarray, forces: np.ndarray) -> np.ndarray:
 
     MPI: every rank must be given the same points. Each point is taken by one rank only:
     the lowest rank owning a cell that contains it, or else the rank owning the closest
-    cell (owned cells only; ghost cells are never used). Only run serially so far.
+    cell (owned cells only; ghost cells are never used).
     """
     points = np.ascontiguousarray(points, dtype=float).reshape(-1, 3)
     forces = np.asarray(forces, dtype=float).reshape(-1, 3)
@@ -97,17 +97,56 @@ def plug_loads(points: np.ndarray, centre: np.ndarray, force: np.ndarray, moment
     return f.reshape(n, 3)
 
 
+class SharedNodes:
+    """Some of the FEM's nodes (block dofs of V), seen whole on every rank. Each rank holds
+    those of them in its part of the mesh: ``local`` (local block dofs, ghosts included).
+    :meth:`gather` puts a per-node array together in the nodes' canonical order: by
+    reference position (x, then y, then z, to 1 nm), the same for every partition of the
+    mesh (dolfinx's differs from process to process) and every number of ranks.
+    ``index`` is each local node's position in that order; ``owned`` marks the local
+    nodes this rank owns."""
+
+    def __init__(self, V, local: np.ndarray):
+        index_map = V.dofmap.index_map
+        self.comm = V.mesh.comm
+        self.local = np.asarray(local, dtype=np.int32)
+        ids = index_map.local_to_global(self.local)
+        key = np.round(V.tabulate_dof_coordinates()[self.local] * 1e6).astype(np.int64)
+        every_ids = np.concatenate(self.comm.allgather(ids))
+        every_key = np.concatenate(self.comm.allgather(key))
+        unique, first = np.unique(every_ids, return_index=True)
+        order = np.lexsort(every_key[first].T[::-1])
+        self._first = first[order]
+        position = np.empty(len(order), dtype=np.int64)
+        position[order] = np.arange(len(order))
+        self.index = position[np.searchsorted(unique, ids)]
+        self.owned = self.local < index_map.size_local
+
+    def __len__(self):
+        return len(self._first)
+
+    def gather(self, values: np.ndarray) -> np.ndarray:
+        """Values (len(local), ...) of the local nodes, ghosts up to date → (len(self), ...)
+        in canonical order, the same on every rank."""
+        every = values if self.comm.size == 1 else np.concatenate(self.comm.allgather(values))
+        return every[self._first]
+
+
 class InnerWall:
     """The tagged (inner) facets as triangles: each quadrilateral facet's 9 P2 nodes make
     a 3 × 3 grid, split into 8 triangles, with normals pointing out of the solid (into the
-    bore). Per triangle: ``triangles`` (m, 3) indices into ``nodes``, ``dofs`` (m, 3) block
-    dof indices, ``facets`` and ``cells`` (m,) local indices. ``nodes`` (n,) are the block
-    dofs used. MPI: each rank holds the facets of its owned cells.
+    bore). The whole wall on every rank: ``triangles`` (m, 3) indices into the wall's
+    nodes (``shared``, in canonical order), :meth:`points`, :meth:`mesh`; the triangles
+    too in an order that does not depend on the partition (by their sorted node indices),
+    so a triangle id (LIGGGHTS' wall contacts) means the same triangle in any run of the
+    same mesh. Each rank's part is the facets of its owned cells: ``nodes`` (n,) its block
+    dofs, and per local triangle ``dofs`` (m_r, 3) block dofs, ``facets`` and ``cells``
+    (m_r,) local indices.
     """
 
     def __init__(self, V, facet_tags, tag: int = INNER):
         mesh = V.mesh
-        tdim = mesh.topology.dim
+        comm, tdim = mesh.comm, mesh.topology.dim
         if V.element.needs_dof_transformations:
             raise ValueError("InnerWall needs one dof per edge and face (P2 on hexahedra)")
         mesh.topology.create_connectivity(tdim - 1, tdim)
@@ -128,42 +167,61 @@ class InnerWall:
         self.facets = np.repeat(facets, len(split))
         self.cells = np.repeat(cells, len(split))
         self.nodes, triangles = np.unique(dofs, return_inverse=True)
-        self._X = V.tabulate_dof_coordinates()[self.nodes]
-        flat = TriMesh(self._X, triangles.reshape(-1, 3))
+        self._X_local = V.tabulate_dof_coordinates()[self.nodes]
+        flat = TriMesh(self._X_local, triangles.reshape(-1, 3))
         centres = mesh.geometry.x[mesh.geometry.dofmap.array.reshape(num_cells, -1)[self.cells]].mean(axis=1)
-        self.triangles = flat.oriented(2 * flat.centroids() - centres).triangles
-        self.dofs = self.nodes[self.triangles]
+        self._local_triangles = flat.oriented(2 * flat.centroids() - centres).triangles
+        self.dofs = self.nodes[self._local_triangles]
+        self.shared = SharedNodes(V, self.nodes)
+        counts = comm.allgather(len(self._local_triangles))
+        triangles = np.concatenate(comm.allgather(self.shared.index[self._local_triangles]))
+        order = np.lexsort(np.sort(triangles, axis=1).T[::-1])
+        self.triangles = triangles[order]
+        self._rank_of = np.repeat(np.arange(comm.size), counts)[order]     # per triangle: the rank holding it
+        self._local_of = np.concatenate([np.arange(c) for c in counts])[order]   # and its local index there
+        self._X = self.shared.gather(self._X_local)
+
+    def gather(self, values: np.ndarray) -> np.ndarray:
+        """A per-block-dof array (V's local blocks, ghosts up to date, ...) at the whole
+        wall's nodes."""
+        return self.shared.gather(np.asarray(values)[self.nodes])
 
     def points(self, u=None) -> np.ndarray:
-        """Current positions X + u (n, 3) mm of ``nodes``; u a Function in V (ghosts up
-        to date), None for the reference configuration."""
+        """Current positions X + u (n, 3) mm of the wall's nodes; u a Function in V
+        (ghosts up to date), None for the reference configuration."""
         if u is None:
             return self._X.copy()
-        return self._X + u.x.array.reshape(-1, 3)[self.nodes]
+        return self._X + self.gather(u.x.array.reshape(-1, 3))
 
     def node_areas(self) -> np.ndarray:
         """Each node's share of the reference wall area (mm²): a third of each of its
         triangles."""
         p = self._X[self.triangles]
         area = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
-        return np.bincount(self.triangles.ravel(), weights=np.repeat(area / 3, 3), minlength=len(self.nodes))
+        return np.bincount(self.triangles.ravel(), weights=np.repeat(area / 3, 3), minlength=len(self._X))
 
     def mesh(self, u=None) -> TriMesh:
         """The wall in the configuration u (mm), normals into the bore."""
         return TriMesh(self.points(u), self.triangles)
 
     def write_stl(self, path: Path, u=None):
-        """ASCII STL of ``mesh(u)`` (mm); under MPI, this rank's part only."""
-        self.mesh(u).write_stl(path)
+        """ASCII STL of ``mesh(u)`` (mm), written by rank 0."""
+        m = self.mesh(u)
+        if self.V.mesh.comm.rank == 0:
+            m.write_stl(path)
 
     def to_nodes(self, triangle: np.ndarray, barycentric: np.ndarray, forces: np.ndarray) -> np.ndarray:
-        """Nodal force array of forces (k, 3) N acting on triangles ``triangle`` (k,) at
-        barycentric weights (k, 3): the point X = Σ_j w_j X_j of the reference triangle,
-        loaded with the P2 basis of the triangle's cell, so Σ F and Σ X × F are conserved."""
+        """Nodal force array of forces (k, 3) N acting on the whole wall's triangles
+        ``triangle`` (k,) at barycentric weights (k, 3): the point X = Σ_j w_j X_j of the
+        reference triangle, loaded with the P2 basis of the triangle's cell, so Σ F and
+        Σ X × F are conserved. Every rank is given all forces and loads those on its own
+        triangles (ghost contributions included, see the module docstring)."""
         triangle = np.asarray(triangle, dtype=int)
-        w = np.asarray(barycentric, dtype=float).reshape(-1, 3)
-        X = np.einsum("kj,kjd->kd", w, self._X[self.triangles[triangle]])
-        return _scatter(self.V, self.cells[triangle], X, np.asarray(forces, dtype=float).reshape(-1, 3))
+        mine = self._rank_of[triangle] == self.V.mesh.comm.rank
+        t = self._local_of[triangle[mine]]
+        w = np.asarray(barycentric, dtype=float).reshape(-1, 3)[mine]
+        X = np.einsum("kj,kjd->kd", w, self._X_local[self._local_triangles[t]])
+        return _scatter(self.V, self.cells[t], X, np.asarray(forces, dtype=float).reshape(-1, 3)[mine])
 
 
 def _facet_grid(layout, facet: int) -> np.ndarray:

@@ -15,13 +15,15 @@ from pathlib import Path
 
 import numpy as np
 import ufl
-from dolfinx import fem, io
+from dolfinx import fem, io, la
+from mpi4py import MPI
+from scipy.spatial import cKDTree
 
 from fem.die import QUADRATURE_DEGREE, Die, DieContact
 from fem.material import State, Steel
 from fem.plug import LeadingPlug
 from fem.solid import NewtonReport, Solid
-from fem.transfer import InnerWall, nodal_forces, plug_loads
+from fem.transfer import InnerWall, SharedNodes, nodal_forces, plug_loads
 from meshes.blank import FRONT, INNER, OUTER, REAR, SYMMETRY, Blank, build
 
 
@@ -50,10 +52,10 @@ class Increment:
 
 
 class Tube:
-    def __init__(self, setup: TubeSetup):
+    def __init__(self, setup: TubeSetup, comm: MPI.Comm = MPI.COMM_WORLD):
         self.setup = setup
         blank = setup.blank
-        self.mesh, self.facets = build(blank)
+        self.mesh, self.facets = build(blank, comm)
         self.solid = Solid(self.mesh, self.facets, setup.steel, setup.model)
         self.ds_inner = self.solid.ds(INNER, metadata={"quadrature_degree": QUADRATURE_DEGREE})
         self.punch = self.solid.fix(0, REAR)
@@ -84,7 +86,8 @@ class Tube:
         self._rear = fem.Function(self.solid.V)
         self._rear.x.array.reshape(-1, 3)[np.isclose(x[:, 0], blank.start), 0] = 1.0
         self._outer = fem.locate_dofs_topological(self.solid.V, 2, self.facets.find(OUTER))
-        self._front = fem.locate_dofs_topological(self.solid.V, 2, self.facets.find(FRONT))
+        front = fem.locate_dofs_topological(self.solid.V, 2, self.facets.find(FRONT))
+        self._front = SharedNodes(self.solid.V, front)
         self._radial_lines = _radial_lines(x, blank)
 
     @property
@@ -163,10 +166,13 @@ class Tube:
     def add_front_forces(self, centre: np.ndarray, force: np.ndarray, moment: np.ndarray):
         """A rigid plug's load on the front face: resultant ``force`` (3,) N and ``moment``
         (3,) N·mm about ``centre`` (3,) mm (deformed), spread over the face's nodes
-        (fem.transfer.plug_loads), added to the loads of the next ``advance``."""
-        nodes = self._front
-        x = self.X[nodes] + self.solid.u.x.array.reshape(-1, 3)[nodes]
-        self.loads.reshape(-1, 3)[nodes] += plug_loads(x, centre, force, moment)
+        (fem.transfer.plug_loads), added to the loads of the next ``advance``; under MPI
+        the whole face is gathered and each rank loads the nodes it owns."""
+        front = self._front
+        x = front.gather(self.X[front.local] + self.solid.u.x.array.reshape(-1, 3)[front.local])
+        f = plug_loads(x, centre, force, moment)
+        mine = front.owned
+        self.loads.reshape(-1, 3)[front.local[mine]] += f[front.index[mine]]
 
     def advance(self, stroke: float) -> Increment:
         """Push the punch to ``stroke`` (mm) and bring the nodal loads from those the tube
@@ -237,27 +243,65 @@ class Tube:
         return functions
 
     def checkpoint(self) -> dict[str, np.ndarray]:
-        """Everything the next ``advance`` depends on, as arrays (serial): displacement,
-        internal variables at the quadrature points, loads, the predictor's rates and
-        last sub-step, the plug's station, the contacts' slip origins (mm, N)."""
-        arrays = {k: f.x.array.copy() for k, f in self._functions().items()}
-        arrays.update(plastic=self.solid.state.plastic, eps_p=self.solid.state.eps_p,
-                      point_forces=self.solid.point_forces, loads=self.loads, rate=self._rate,
-                      scalars=np.array([self.stroke, np.nan if self._substep is None else self._substep,
-                                        self._plug_rate, np.nan if self.plug is None else self.plug.value]))
+        """Everything the next ``advance`` depends on (mm, N): displacement, internal
+        variables at the quadrature points, loads, the predictor's rates and last
+        sub-step, the plug's station, the contacts' slip origins. Independent of how the
+        mesh is partitioned (dolfinx's partition differs from process to process): nodal
+        arrays (n, 3) per node beside the nodes' reference positions ``X``, quadrature
+        arrays per cell in the input's cell order. Collective; the arrays are rank 0's,
+        the other ranks get {}."""
+        comm, owned = self.mesh.comm, self.solid.V.dofmap.index_map.size_local
+        cells, nq = self.mesh.topology.index_map(3).size_local, self.solid.nq
+        nodal = {k: f.x.array for k, f in self._functions().items()}
+        nodal.update(rate=self._rate, point_forces=self._summed(self.solid.point_forces),
+                     loads=self._summed(self.loads))
+        points = {"plastic": self.solid.state.plastic, "eps_p": self.solid.state.eps_p}
+        local = {"X": self.X[:owned], "cell": self.mesh.topology.original_cell_index[:cells],
+                 **{k: v.reshape(-1, 3)[:owned] for k, v in nodal.items()},
+                 **{k: v[:cells * nq].reshape(cells, nq, *v.shape[1:]) for k, v in points.items()}}
+        every = comm.gather(local, root=0)
+        if comm.rank != 0:
+            return {}
+        arrays = {k: np.concatenate([part[k] for part in every]) for k in local}
+        order = np.argsort(arrays.pop("cell"))
+        arrays.update({k: arrays[k][order] for k in points})
+        arrays["scalars"] = np.array([self.stroke, np.nan if self._substep is None else self._substep,
+                                      self._plug_rate, np.nan if self.plug is None else self.plug.value])
         return arrays
 
     def restart(self, arrays: dict[str, np.ndarray]):
-        """Back to the state of :meth:`checkpoint`'s ``arrays``."""
+        """Back to the state of :meth:`checkpoint`'s ``arrays`` (every rank is given all of
+        them and takes its part: its nodes matched by reference position, its cells by
+        input index)."""
+        distance, node = cKDTree(arrays["X"]).query(self.X)
+        if len(distance) and distance.max() > 1e-9 * self.setup.blank.outer_radius:
+            raise ValueError(f"checkpoint: its nodes are not this tube's ({distance.max():.3g} mm apart)")
+        owned = self.solid.V.dofmap.index_map.size_local
         for k, f in self._functions().items():
-            f.x.array[:] = arrays[k]
-        self.solid.state = self.solid.trial = State(arrays["plastic"].copy(), arrays["eps_p"].copy())
-        self.solid.point_forces = arrays["point_forces"].copy()
-        self.loads, self._rate = arrays["loads"].copy(), arrays["rate"].copy()
+            f.x.array[:] = arrays[k][node].ravel()
+        self._rate = arrays["rate"][node].ravel()
+        forces = {}
+        for k in ("point_forces", "loads"):
+            forces[k] = arrays[k][node]
+            forces[k][owned:] = 0.0              # held by their owners
+        self.solid.point_forces, self.loads = forces["point_forces"].ravel(), forces["loads"].ravel()
+        cell = self.mesh.topology.original_cell_index
+        plastic, eps_p = arrays["plastic"][cell], arrays["eps_p"][cell]
+        self.solid.state = self.solid.trial = State(plastic.reshape(-1, *plastic.shape[2:]), eps_p.ravel())
         stroke, substep, self._plug_rate, station = (float(v) for v in arrays["scalars"])
         self.stroke, self._substep = stroke, None if np.isnan(substep) else substep
         if self.plug is not None:
             self.plug.set(station)
+
+    def _summed(self, values: np.ndarray, forward: bool = False) -> np.ndarray:
+        """A nodal force array (Function layout) with its ghost contributions added to
+        their owners; the ghosts then updated from them if ``forward``."""
+        f = fem.Function(self.solid.V)
+        f.x.array[:] = values
+        f.x.scatter_reverse(la.ScatterMode.add)
+        if forward:
+            f.x.scatter_forward()
+        return f.x.array
 
     # --- results -------------------------------------------------------------------------
 
@@ -288,6 +332,18 @@ class Tube:
         pairs = self._radial_lines
         x = self.X + self.solid.u.x.array.reshape(-1, 3)
         return pairs, np.linalg.norm(x[pairs[:, 1]] - x[pairs[:, 0]], axis=1)
+
+    def wall_thickness_at_wall(self) -> np.ndarray:
+        """Deformed wall thickness (mm) at each inner-wall node (the whole wall's order)."""
+        pairs, thickness = self.wall_thickness()
+        at = np.full(len(self.X), np.nan)
+        at[pairs[:, 0]] = thickness
+        return self.wall.gather(at)
+
+    def nodal_loads(self) -> np.ndarray:
+        """The particles' nodal forces the tube carries now (N, Function layout), ghost
+        contributions added to their owners and the ghosts updated."""
+        return self._summed(self.solid.point_forces, forward=True)
 
     def write_fields(self, xdmf: io.XDMFFile, t: float):
         """Displacement and wall thickness at the mesh's nodes, equivalent plastic strain

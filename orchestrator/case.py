@@ -27,6 +27,17 @@ SCENES = ("settle", "compress", "bulge", "elbow")
 
 # Largest in-plane aspect ratio (along / around, either way) of the blank's FEM elements.
 ELEMENT_ASPECT = 10.0
+# In-plane FEM element size (along and around) against the ball diameter, a rule of thumb:
+# above 4 a wall facet holds several balls in its flat (the STL is the FEM's facets) and
+# the nodal loads average many contacts; below 1/8 a contact is a point load on a patch of
+# elements far finer than the ball. The shipped cases lie within 0.2 to 1.9.
+ELEMENT_PER_BALL = (0.125, 4.0)
+
+
+def default_along(tube: "Tube", fem: "Fem") -> int:
+    """FEM elements along the blank: fem.along, default about as long as wide."""
+    return fem.along or max(1, round(tube.straight_length / (math.pi * tube.outer_diameter / fem.around)))
+
 
 class CaseError(ValueError):
     """A case file that cannot be run; ``messages`` lists every problem found."""
@@ -276,8 +287,9 @@ class Case(BaseModel):
             if v["scene"] not in ("bulge", "elbow"):
                 raise ValueError(f"symmetry = \"half\": for the coupled scenes (bulge, elbow), not {v['scene']}; "
                                  "use symmetry = \"full\"")
+        width = math.pi * tube.outer_diameter / v["fem"].around
         if v["scene"] in ("bulge", "elbow") and v["fem"].along is not None:
-            width, length = math.pi * tube.outer_diameter / v["fem"].around, tube.straight_length / v["fem"].along
+            length = tube.straight_length / v["fem"].along
             if not 1 / ELEMENT_ASPECT <= length / width <= ELEMENT_ASPECT:
                 lo, hi = (max(1, math.ceil(tube.straight_length / (width * ELEMENT_ASPECT))),
                           math.floor(tube.straight_length * ELEMENT_ASPECT / width))
@@ -285,6 +297,14 @@ class Case(BaseModel):
                                  f"{width * 1e3:.3g} mm around (fem.around = {v['fem'].around}), an aspect ratio of "
                                  f"{length / width:.3g}; allowed 1/{ELEMENT_ASPECT:g} to {ELEMENT_ASPECT:g}, i.e. "
                                  f"along = {lo} to {hi}")
+        if v["scene"] in ("bulge", "elbow"):
+            sizes = {"fem.around": width, "fem.along": tube.straight_length / default_along(tube, v["fem"])}
+            lo, hi = ELEMENT_PER_BALL
+            for name, size in sizes.items():
+                if not lo * p.diameter <= size <= hi * p.diameter:
+                    raise ValueError(f"{name} = {getattr(v['fem'], name[4:])}: FEM elements {size * 1e3:.3g} mm "
+                                     f"{name[4:]} against particles.diameter = {p.diameter * 1e3:g} mm, "
+                                     f"{size / p.diameter:.3g} ball diameters; allowed {lo:g} to {hi:g}")
         if v["scene"] != "elbow" and tube.bend_angle > 0:
             raise ValueError(f"tube.bend_angle > 0: the {v['scene']} scene needs a straight tube (bend_angle = 0)")
         return v
@@ -325,8 +345,7 @@ class Case(BaseModel):
     @property
     def fem_along(self) -> int:
         """FEM elements along the blank: fem.along, default about as long as wide."""
-        width = math.pi * self.tube.outer_diameter / self.fem.around
-        return self.fem.along or max(1, round(self.tube.straight_length / width))
+        return default_along(self.tube, self.fem)
 
     def output_bytes(self) -> int:
         """An upper estimate of the run's outputs on disk (bytes), from sizes measured on

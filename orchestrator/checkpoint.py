@@ -5,7 +5,9 @@
 - ``dem.restart``: LIGGGHTS' own restart file (atoms, velocities, spins, radii, ids,
   pair and wall contact histories, wall meshes, step);
 - ``state.h5``: the FEM state and the orchestrator's (arrays as datasets, the rest as
-  JSON attributes: increment, the case as read, scene values);
+  JSON attributes: increment, the case as read, scene values). Its arrays do not depend
+  on how the FEM mesh is partitioned (see :meth:`fem.tube.Tube.checkpoint`), so a run
+  may be resumed on another number of MPI ranks;
 - copies of the run's growing outputs (``history.h5``, ``tube.xdmf``, ``tube.h5``).
 
 ``DIR/checkpoint/latest`` names the newest complete folder. A checkpoint is written into
@@ -62,17 +64,33 @@ def _plain(value):
 
 
 def write(run: Path, increment: int, case: dict, values: dict, arrays: dict[str, np.ndarray],
-          write_dem: Callable[[Path], None], outputs: list[Path]):
+          write_dem: Callable[[Path], None], outputs: list[Path], comm=None):
     """Checkpoint of increment ``increment`` of the run in ``run``: ``write_dem(path)``
     writes LIGGGHTS' restart file, ``arrays`` and ``values`` (JSON) are the scene's state,
-    ``outputs`` are copied as they are. Older checkpoints are removed afterwards."""
+    ``outputs`` are copied as they are. Older checkpoints are removed afterwards.
+    Collective over the mpi4py ``comm`` (None: serial): ``write_dem`` is called on every
+    rank, rank 0 writes the rest (its ``values`` and ``arrays``)."""
+    rank, size = (0, 1) if comm is None else (comm.rank, comm.size)
     root = Path(run) / FOLDER
-    root.mkdir(exist_ok=True)
     name = f"increment-{increment:04d}"
     tmp = root / (name + ".tmp")
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir()
+    if rank == 0:
+        root.mkdir(exist_ok=True)
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir()
+    if size > 1:
+        comm.Barrier()
     write_dem(tmp / "dem.restart")
+    if rank == 0:
+        _write_files(root, name, tmp, increment, case, values, arrays, outputs)
+    if size > 1:
+        comm.Barrier()
+
+
+def _write_files(root: Path, name: str, tmp: Path, increment: int, case: dict, values: dict,
+                 arrays: dict[str, np.ndarray], outputs: list[Path]):
+    """state.h5 and the outputs' copies into ``tmp``, then renamed to ``name`` and named
+    in ``latest``; older checkpoints removed."""
     with h5py.File(tmp / "state.h5", "w") as f:
         f.attrs.update(format=FORMAT, increment=increment, case=json.dumps(case),
                        values=json.dumps(values, default=_plain))

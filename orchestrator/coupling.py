@@ -34,7 +34,7 @@ from fem.material import Steel, choose_model
 from fem.tube import Tube, TubeSetup
 from meshes.blank import Blank
 from meshes.tube import Centreline, TriMesh, disc
-from orchestrator.scenes import DemScene, Divergence, SceneError, model_block
+from orchestrator.scenes import DemScene, Divergence, model_block
 
 PA_PER_MPA = 1e6
 PRECOMPRESS_STEPS = 20
@@ -62,8 +62,6 @@ class CoupledScene(DemScene):
                      strength=f.swift_strength / PA_PER_MPA, exponent=f.swift_exponent)
 
     def open(self, piston_at: float | None = None, point=None):
-        if self.comm.size > 1:
-            raise SceneError(f"the coupled {self.case.scene} scene runs on one MPI rank for now (mpirun -np 1)")
         self.tube = Tube(self.tube_setup())
         self.out.mkdir(parents=True, exist_ok=True)
         if point is None:
@@ -149,10 +147,10 @@ class CoupledScene(DemScene):
 
         self.xdmf.close()
         plots = self.out / "plots"
+        wall = self.tube.wall
+        f = wall.gather(self.tube.nodal_loads().reshape(-1, 3))      # collective
         if self.root:
             plots.mkdir(exist_ok=True)
-            wall = self.tube.wall
-            f = self.tube.solid.point_forces.reshape(-1, 3)[wall.nodes]
             plot_wall_pressure(wall.points() * MM, f, wall.node_areas() * MM ** 2, plots / "wall_pressure.png", title)
         return plots
 
@@ -226,11 +224,13 @@ class BulgeScene(CoupledScene):
         radial = point[band, 1:] / np.linalg.norm(point[band, 1:], axis=1, keepdims=True)
         bore_area = 2 * math.pi / case.mirror * tube.bore_radius * (hi - lo)     # of the modelled part
         pressure = np.einsum("ij,ij->i", force[band, 1:], radial).sum() / bore_area
-        x = self.tube.X * MM
-        u = self.tube.solid.u.x.array.reshape(-1, 3) * MM
+        owned = self.tube.solid.V.dofmap.index_map.size_local     # the nodes this rank owns
+        x = self.tube.X[:owned] * MM
+        u = self.tube.solid.u.x.array.reshape(-1, 3)[:owned] * MM
         r = np.hypot(x[:, 1], x[:, 2])
         nodes = (x[:, 0] > lo) & (x[:, 0] < hi)
-        ur = np.mean((u[nodes, 1] * x[nodes, 1] + u[nodes, 2] * x[nodes, 2]) / r[nodes])
+        local = np.sum((u[nodes, 1] * x[nodes, 1] + u[nodes, 2] * x[nodes, 2]) / r[nodes])
+        ur = self.comm.allreduce(local) / self.comm.allreduce(int(nodes.sum()))
         ri, t = tube.bore_radius, tube.wall_thickness
         expected = pressure * ri * (ri + t / 2) / (case.fem.young_modulus * t)
         return {"band_m": [lo, hi], "wall_pressure_Pa": pressure, "radial_displacement_m": ur,
@@ -474,13 +474,8 @@ class ElbowScene(CoupledScene):
         def diameters(r):
             return np.linalg.norm(r[:, :half] - r[:, half:], axis=2)
         relative = diameters(rings) / diameters(self.ring_points(reference))
-        pairs, thickness = self.tube.wall_thickness()
-        ratio = thickness / self.tube.setup.blank.thickness
-        node_ring = np.full(len(self.tube.X), -1)
-        node_ring[self.tube.wall.nodes[self.rings]] = np.arange(len(self.rings))[:, None]
-        ring_of_pair = node_ring[pairs[:, 0]]
-        t_min = np.array([ratio[ring_of_pair == r].min() for r in range(len(self.rings))])
-        t_max = np.array([ratio[ring_of_pair == r].max() for r in range(len(self.rings))])
+        ratio = (self.tube.wall_thickness_at_wall() / self.tube.setup.blank.thickness)[self.rings]
+        t_min, t_max = np.nanmin(ratio, axis=1), np.nanmax(ratio, axis=1)
         inner = rings[:, np.argmin(np.abs(self.ring_angle))]   # angle 0: +y, the bend's inside
         distance = self.tube.setup.die.distance_numpy(inner)
         in_bend = (inner[:, 0] > self.line.straight_length)[1:-1]
@@ -536,12 +531,12 @@ class ElbowScene(CoupledScene):
         """Balls and the pair contact-force network as VTK (ParaView)."""
         from orchestrator.vtk import write_network, write_particles
 
+        balls = self.dem.positions(), self.dem.radii(), self.dem.net_forces()    # collective
         if not self.root:
             return
         folder = self.out / "particles"
         folder.mkdir(exist_ok=True)
-        write_particles(folder / f"balls_{k:04d}.vtk", self.dem.positions(), self.dem.radii(),
-                        self.dem.net_forces())
+        write_particles(folder / f"balls_{k:04d}.vtk", *balls)
         pairs = state["pairs"]
         write_network(folder / f"network_{k:04d}.vtk", pairs.xi, pairs.xj, pairs.force)
 

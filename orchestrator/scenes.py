@@ -403,7 +403,7 @@ class DemScene:
             t = time.perf_counter()
             values, arrays = self.checkpoint_state()
             checkpoint.write(self.out, k, json.loads(self.case.json()), values, arrays, self.dem.write_restart,
-                             [self.out / name for name in self.outputs])
+                             [self.out / name for name in self.outputs], self.comm)
             self.say(f"checkpoint: increment {k} in {self.out / checkpoint.FOLDER} ({time.perf_counter() - t:.2f} s)")
 
     def checkpoint_state(self) -> tuple[dict, dict[str, np.ndarray]]:

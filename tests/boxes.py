@@ -41,7 +41,9 @@ def box_walls(size: np.ndarray, out: Path) -> dict[str, Path]:
             o[axis] = side * size[axis]
             mesh = TriMesh(np.array([o, o + u, o + u + v, o + v]), np.array([[0, 1, 2], [0, 2, 3]]))
             walls[f"w{axis}{side}"] = out / f"w{axis}{side}.stl"
-            mesh.oriented(size / 2).write_stl(walls[f"w{axis}{side}"])
+            if MPI.COMM_WORLD.rank == 0:
+                mesh.oriented(size / 2).write_stl(walls[f"w{axis}{side}"])
+    MPI.COMM_WORLD.Barrier()
     return walls
 
 

@@ -32,6 +32,16 @@ def cli(*args, cwd=ROOT, env=None, timeout=600):
                           capture_output=True, text=True, timeout=timeout)
 
 
+def mpirun(ranks: int, *args, env=None, timeout=900):
+    """Run ``mpirun -np RANKS python3 ARGS`` (as root, oversubscribed if the machine has
+    fewer cores); returns the CompletedProcess (text)."""
+    env = dict(os.environ if env is None else env, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
+               OMPI_MCA_rmaps_base_oversubscribe="1")
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT)] + [p for p in [env.get("PYTHONPATH")] if p])
+    return subprocess.run(["mpirun", "-np", str(ranks), PYTHON, *map(str, args)], cwd=ROOT,
+                          env=env, capture_output=True, text=True, timeout=timeout)
+
+
 def write_case(path: Path, data: dict) -> Path:
     """Write a case dict as TOML."""
     from orchestrator.case import dump_case

@@ -16,7 +16,7 @@ import h5py
 import numpy as np
 import pytest
 
-from conftest import PYTHON, ROOT, cli, write_case
+from conftest import PYTHON, ROOT, cli, mpirun, write_case
 from orchestrator import checkpoint
 from orchestrator.case import load_case
 
@@ -243,3 +243,49 @@ def test_the_disk_estimate_bounds_what_a_run_wrote(short_case):
     case, folder = short_case
     written = sum(p.stat().st_size for p in (folder / "reference").rglob("*") if p.is_file())
     assert written < load_case(case).output_bytes() < 50 * written
+
+
+@pytest.fixture(scope="module")
+def two_ranks(short_case):
+    """The short elbow on 2 MPI ranks: run through; and stopped by a LIGGGHTS error in
+    increment 3, then resumed on one rank."""
+    case, folder = short_case
+    through = mpirun(2, "-m", "orchestrator", "run", case, "--out", folder / "mpi")
+    out = folder / "mpi-resumed"
+    stopped = mpirun(2, "-m", "orchestrator", "run", case, "--out", out,
+                     env=dict(os.environ, ORCHESTRATOR_FAULT="liggghts@3"))
+    point = checkpoint.latest(out, arrays=False)
+    resumed = cli("run", case, "--out", out, "--resume")
+    return folder, through, stopped, point, resumed
+
+
+def test_two_ranks_agree_with_one_within_the_fillers_spread(two_ranks):
+    """Forming force per increment within 3 % of the serial run, bend angle within 0.5 %.
+    Not closer: LIGGGHTS sums in another order on two ranks, and dolfinx partitions the
+    mesh differently in every process, so the granular state drifts apart (the FEM side
+    alone agrees to round-off, tests/test_mpi.py)."""
+    folder, through, *_ = two_ranks
+    assert through.returncode == 0, through.stdout[-2000:] + through.stderr[-2000:]
+    par, ref = (json.loads((folder / d / "summary.json").read_text()) for d in ("mpi", "reference"))
+    assert par["mpi_ranks"] == 2 and par["status"] == "completed"
+    force, _ = results(folder / "mpi")
+    ref_force, _ = results(folder / "reference")
+    np.testing.assert_allclose(force, ref_force, rtol=0.03)
+    assert par["bend_angle_deg"] == pytest.approx(ref["bend_angle_deg"], rel=0.005)
+
+
+def test_a_two_rank_run_resumes_on_one_rank(two_ranks):
+    """A LIGGGHTS error on 2 ranks: exit 1 with its text and the checkpoint of increment 2,
+    which holds the tube whatever the partition; resumed on one rank, the run completes
+    within the filler's spread of the serial run."""
+    folder, _, stopped, point, resumed = two_ranks
+    assert stopped.returncode == 1 and "no_such_fix_style" in stopped.stderr + stopped.stdout
+    assert "Traceback" not in stopped.stderr
+    assert point.increment == 2
+    assert resumed.returncode == 0, resumed.stdout[-2000:] + resumed.stderr[-2000:]
+    assert "resume: from the checkpoint of increment 2 (" in resumed.stdout
+    summary = json.loads((folder / "mpi-resumed" / "summary.json").read_text())
+    assert summary["status"] == "completed" and summary["mpi_ranks"] == 1 and summary["cutbacks"]["count"] == 0
+    force, _ = results(folder / "mpi-resumed")
+    ref_force, _ = results(folder / "reference")
+    np.testing.assert_allclose(force, ref_force, rtol=0.03)

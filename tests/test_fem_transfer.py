@@ -101,8 +101,11 @@ def test_wall_has_eight_triangles_per_facet_on_the_facet_nodes(tube):
         local = list(cell_facets.links(cell)).index(f)
         closure = V.dofmap.cell_dofs(cell)[V.dofmap.dof_layout.entity_closure_dofs(2, local)]
         assert set(wall.dofs[tri].ravel()) == set(closure) and len(closure) == 9
-    assert np.array_equal(wall.dofs, wall.nodes[wall.triangles])
-    assert np.array_equal(wall.points(), V.tabulate_dof_coordinates()[wall.nodes])
+    # The whole wall, in canonical order, is this rank's triangles (in serial: all) reordered.
+    dof_of = np.empty_like(wall.nodes)
+    dof_of[wall.shared.index] = wall.nodes
+    assert sorted(map(tuple, dof_of[wall.triangles].tolist())) == sorted(map(tuple, wall.dofs.tolist()))
+    assert np.array_equal(wall.points()[wall.shared.index], V.tabulate_dof_coordinates()[wall.nodes])
 
 
 def test_wall_triangles_form_a_consistently_oriented_tube(tube):

@@ -9,7 +9,7 @@ import subprocess
 
 import pytest
 
-from tests.conftest import PYTHON, ROOT, SMALL_CASE, cli, write_case
+from tests.conftest import PYTHON, ROOT, SMALL_CASE, cli, mpirun, write_case
 
 
 @pytest.fixture(scope="module")
@@ -60,11 +60,7 @@ def test_template_error_is_reported_with_liggghts_text(tmp_path):
 
 def test_mpi_two_ranks_matches_serial(serial_settle, tmp_path):
     case, serial, _ = serial_settle
-    env = dict(os.environ, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
-               OMPI_MCA_rmaps_base_oversubscribe="1", PYTHONPATH=str(ROOT))
-    r = subprocess.run(["mpirun", "-np", "2", PYTHON, "-m", "orchestrator", "run", str(case),
-                        "--out", str(tmp_path / "out")], cwd=ROOT, env=env, capture_output=True,
-                       text=True, timeout=600)
+    r = mpirun(2, "-m", "orchestrator", "run", case, "--out", tmp_path / "out")
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     par = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert par["mpi_ranks"] == 2
