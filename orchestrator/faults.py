@@ -7,13 +7,14 @@ ORCHESTRATOR_FAULT = "kind@k[,kind@k...]" makes the first attempt of increment k
 - ``overlap``: a ball moved onto another, their centres 0.7 ball radii apart;
 - ``fem``: NaN in the tube's nodal loads before the FEM increment;
 - ``accelerator``: the accelerator's relaxation raises (an internal failure);
-- ``liggghts``: a command LIGGGHTS refuses (its ERROR ends the process).
+- ``liggghts``: a command LIGGGHTS refuses (its ERROR ends the process);
+- ``segfault``: the solver process sends itself SIGSEGV (a crash inside a solver).
 """
 from __future__ import annotations
 
 import os
 
-KINDS = ("nan", "lost", "overlap", "fem", "accelerator", "liggghts")
+KINDS = ("nan", "lost", "overlap", "fem", "accelerator", "liggghts", "segfault")
 
 
 def planned(spec: str | None = None) -> dict[tuple[str, int], bool]:

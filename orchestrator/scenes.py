@@ -10,6 +10,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import signal
 import time
 from pathlib import Path
 
@@ -329,6 +330,8 @@ class DemScene:
     def inject_liggghts_fault(self, k: int):
         if self.faults.due("liggghts", k):
             self.dem.lmp.command("fix injected all no_such_fix_style")
+        if self.faults.due("segfault", k):
+            os.kill(os.getpid(), signal.SIGSEGV)
 
     # --- increments --------------------------------------------------------------
 

@@ -52,7 +52,7 @@ def find_error(texts: list[str]) -> str | None:
 
 def describe_exit(returncode: int) -> str:
     if returncode < 0:
-        return f"the solver process was killed by signal {-returncode}"
+        return f"the solver process was killed by signal {-returncode} ({signal.Signals(-returncode).name})"
     return f"the solver process exited with code {returncode} without a LIGGGHTS ERROR message"
 
 
@@ -64,7 +64,10 @@ def run_worker(args: list[str], logs: list[Path]) -> int:
     """
     env = dict(os.environ)
     env["PYTHONPATH"] = os.pathsep.join([str(ROOT)] + [p for p in [env.get("PYTHONPATH")] if p])
-    proc = subprocess.Popen([sys.executable, "-m", "orchestrator.worker", *args], env=env,
+    # A crash kills the worker with its signal, named here, and Python prints where it was
+    # (PETSc's handler would turn it into an MPI_Abort with code 59).
+    env["PETSC_OPTIONS"] = " ".join(filter(None, [env.get("PETSC_OPTIONS"), "-no_signal_handler"]))
+    proc = subprocess.Popen([sys.executable, "-X", "faulthandler", "-m", "orchestrator.worker", *args], env=env,
                             stdout=subprocess.PIPE, text=True, errors="replace", bufsize=1)
     seen: list[str] = []
     previous = signal.signal(signal.SIGTERM, lambda signum, frame: proc.send_signal(signum))

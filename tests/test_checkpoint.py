@@ -65,6 +65,29 @@ def results(out) -> tuple[np.ndarray, np.ndarray]:
         return force, u[sorted(u, key=float)[-1]][()]
 
 
+def assert_resumes_to_the_reference(case, out, folder):
+    """``--resume`` in ``out`` completes, with the forming force per increment and the final
+    displacement of the run that was never stopped (folder/reference) to 1e-10 relative.
+    Returns the resumed run's CompletedProcess."""
+    r = cli("run", case, "--out", out, "--resume")
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    force, u = results(out)
+    ref_force, ref_u = results(folder / "reference")
+    assert len(force) == INCREMENTS
+    np.testing.assert_allclose(force, ref_force, rtol=1e-10, atol=0)
+    assert np.abs(u - ref_u).max() <= 1e-10 * np.abs(ref_u).max()
+    return r
+
+
+def assert_stopped(r, out, reason: str, increment: int):
+    """A run that ended with exit 1, ``reason`` in summary.json's, no traceback, and its
+    last checkpoint that of ``increment``."""
+    assert r.returncode == 1 and "Traceback" not in r.stderr, r.stderr[-2000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"] == "failed" and reason in summary["reason"]
+    assert checkpoint.latest(out).increment == increment
+
+
 @pytest.fixture(scope="module")
 def short_case(tmp_path_factory):
     folder = tmp_path_factory.mktemp("checkpoint")
@@ -87,14 +110,8 @@ def test_a_killed_run_resumes_to_the_uninterrupted_result(short_case, increment,
     kill_after(case, out, f"stroke {2 * increment:.2f} mm, bend", delay)
     point = checkpoint.latest(out)
     assert increment - 1 <= point.increment <= increment + 1 and point.increment < INCREMENTS
-    r = cli("run", case, "--out", out, "--resume")
-    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    r = assert_resumes_to_the_reference(case, out, folder)
     assert f"resume: from the checkpoint of increment {point.increment} (" in r.stdout
-    force, u = results(out)
-    ref_force, ref_u = results(folder / "reference")
-    assert len(force) == INCREMENTS
-    np.testing.assert_allclose(force, ref_force, rtol=1e-10, atol=0)
-    assert np.abs(u - ref_u).max() <= 1e-10 * np.abs(ref_u).max()
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "completed" and summary["increments_done"] == INCREMENTS
 
@@ -208,17 +225,21 @@ def test_a_liggghts_error_mid_run_exits_1_and_the_run_resumes(short_case):
     case, folder = short_case
     out = folder / "liggghts-error"
     r = run_with_faults(case, out, "liggghts@3")
-    assert r.returncode == 1 and "ERROR" in r.stderr and "no_such_fix_style" in r.stderr + r.stdout
-    assert "Traceback" not in r.stderr
-    summary = json.loads((out / "summary.json").read_text())
-    assert summary["status"] == "failed" and "ERROR" in summary["reason"]
-    assert checkpoint.latest(out).increment == 2
-    r = cli("run", case, "--out", out, "--resume")
-    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
-    force, u = results(out)
-    ref_force, ref_u = results(folder / "reference")
-    np.testing.assert_allclose(force, ref_force, rtol=1e-10, atol=0)
-    assert np.abs(u - ref_u).max() <= 1e-10 * np.abs(ref_u).max()
+    assert "ERROR" in r.stderr and "no_such_fix_style" in r.stderr + r.stdout
+    assert_stopped(r, out, "ERROR", 2)
+    assert_resumes_to_the_reference(case, out, folder)
+
+
+def test_a_solver_crash_mid_run_exits_1_and_the_run_resumes(short_case):
+    """The solver process dies of SIGSEGV in increment 3 (as a segfault in LIGGGHTS or
+    dolfinx would end it): the signal named, exit 1, summary failed; the checkpoint of
+    increment 2 is intact and --resume ends as the uninterrupted run."""
+    case, folder = short_case
+    out = folder / "crash"
+    r = run_with_faults(case, out, "segfault@3")
+    assert "killed by signal 11 (SIGSEGV)" in r.stderr
+    assert_stopped(r, out, "SIGSEGV", 2)
+    assert_resumes_to_the_reference(case, out, folder)
 
 
 def test_an_accelerator_failure_is_cut_back(short_case, tmp_path):
