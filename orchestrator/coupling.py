@@ -213,9 +213,11 @@ class BulgeScene(CoupledScene):
 
     def hoop_check(self) -> dict:
         """Mid-third of the tube: the mean radial displacement of its nodes (FEM) against
-        the thin-wall hoop relation u = p ri r_m / (E t), with p the wall pressure the
-        FEM was loaded with there (the radial DEM wall contact forces of the last
-        increment over the bore area of that band)."""
+        the thin-wall relation u = r_m (σθ − ν σx) / E, σθ = p ri / t, with p the wall
+        pressure the FEM was loaded with there (the radial DEM wall contact forces of the
+        last increment over the bore area of that band) and σx the band's mean axial
+        stress from the same loads: the wall friction beyond each section, carried to the
+        held rear end (x = 0)."""
         case, tube = self.case, self.case.tube
         length = tube.straight_length
         lo, hi = length / 3, 2 * length / 3
@@ -232,9 +234,12 @@ class BulgeScene(CoupledScene):
         local = np.sum((u[nodes, 1] * x[nodes, 1] + u[nodes, 2] * x[nodes, 2]) / r[nodes])
         ur = self.comm.allreduce(local) / self.comm.allreduce(int(nodes.sum()))
         ri, t = tube.bore_radius, tube.wall_thickness
-        expected = pressure * ri * (ri + t / 2) / (case.fem.young_modulus * t)
-        return {"band_m": [lo, hi], "wall_pressure_Pa": pressure, "radial_displacement_m": ur,
-                "hoop_relation_m": expected, "relative_error": ur / expected - 1}
+        sections = np.linspace(lo, hi, 51)
+        axial = np.array([force[point[:, 0] > xs, 0].sum() for xs in sections]).mean()
+        sigma_x = axial / (2 * math.pi / case.mirror * (ri + t / 2) * t)
+        expected = (pressure * ri / t - case.fem.poisson_ratio * sigma_x) * (ri + t / 2) / case.fem.young_modulus
+        return {"band_m": [lo, hi], "wall_pressure_Pa": pressure, "axial_stress_Pa": sigma_x,
+                "radial_displacement_m": ur, "hoop_relation_m": expected, "relative_error": ur / expected - 1}
 
     # --- finalise --------------------------------------------------------------------
 
