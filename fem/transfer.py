@@ -122,9 +122,6 @@ class SharedNodes:
         self.index = position[np.searchsorted(unique, ids)]
         self.owned = self.local < index_map.size_local
 
-    def __len__(self):
-        return len(self._first)
-
     def gather(self, values: np.ndarray) -> np.ndarray:
         """Values (len(local), ...) of the local nodes, ghosts up to date → (len(self), ...)
         in canonical order, the same on every rank."""

@@ -128,10 +128,10 @@ def _supervise(args: list[str], logs: list[Path], out: Path | None) -> int:
     try:
         code = run_worker(args, logs)
     except SolverError as e:
-        reason = f"LIGGGHTS: {e.text}" if e.text.startswith("ERROR") else e.text
-        _report(f"error: {'LIGGGHTS stopped the run' if e.text.startswith('ERROR') else 'the run stopped'}: {e.text}")
+        liggghts = e.text.startswith("ERROR")     # LIGGGHTS' own message, else how the process ended
+        _report(f"error: {'LIGGGHTS stopped the run' if liggghts else 'the run stopped'}: {e.text}")
         if out is not None and mpi_rank() == 0:
-            _failed(out, reason)
+            _failed(out, f"LIGGGHTS: {e.text}" if liggghts else e.text)
         return EXIT_FAILED
     if code == WORKER_BUG:
         _report("error: internal error in the orchestrator (traceback above)")

@@ -418,7 +418,7 @@ class ElbowScene(CoupledScene):
         """Increment k to the punch stroke ``stroke`` (m), in the order of the class
         docstring; the relaxed state checked (DemScene.check)."""
         load = self.case.load
-        self.inject_liggghts_fault(k)
+        self.inject_solver_faults(k)
         before = self.wall_points()
         fem = self.solve_tube(stroke)
         self.follow_tube(before, self.wall_points())

@@ -327,7 +327,8 @@ class DemScene:
             raise Divergence("overlap above limit", f"{label}: an overlap of {largest:.3g} × the ball radius "
                                                     f"(dem.max_overlap = {self.case.dem.max_overlap:g})")
 
-    def inject_liggghts_fault(self, k: int):
+    def inject_solver_faults(self, k: int):
+        """The faults that end the solver process (faults.py): a LIGGGHTS ERROR, a crash."""
         if self.faults.due("liggghts", k):
             self.dem.lmp.command("fix injected all no_such_fix_style")
         if self.faults.due("segfault", k):
@@ -448,7 +449,7 @@ class DemScene:
         """The piston advances to ``stroke`` (m), the filler relaxes, the state is checked
         and recorded."""
         case, load = self.case, self.case.load
-        self.inject_liggghts_fault(k)
+        self.inject_solver_faults(k)
         self.move_piston(stroke - self.stroke)
         label = f"increment {k} (stroke {stroke * 1e3:.4g} mm)"
         state = self.settle(label, min_time=load.relax_time, max_time=max(load.relax_time, case.dem.max_settle_time))

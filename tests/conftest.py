@@ -24,20 +24,24 @@ SMALL_CASE = {
 }
 
 
+def _env(env=None, **extra) -> dict:
+    """The environment (default os.environ) with ``extra`` and the repo on PYTHONPATH."""
+    env = dict(os.environ if env is None else env, **extra)
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT)] + [p for p in [env.get("PYTHONPATH")] if p])
+    return env
+
+
 def cli(*args, cwd=ROOT, env=None, timeout=600):
     """Run ``python3 -m orchestrator ARGS``; returns the CompletedProcess (text)."""
-    env = dict(os.environ if env is None else env)
-    env["PYTHONPATH"] = os.pathsep.join([str(ROOT)] + [p for p in [env.get("PYTHONPATH")] if p])
-    return subprocess.run([PYTHON, "-m", "orchestrator", *map(str, args)], cwd=cwd, env=env,
+    return subprocess.run([PYTHON, "-m", "orchestrator", *map(str, args)], cwd=cwd, env=_env(env),
                           capture_output=True, text=True, timeout=timeout)
 
 
 def mpirun(ranks: int, *args, env=None, timeout=900):
     """Run ``mpirun -np RANKS python3 ARGS`` (as root, oversubscribed if the machine has
     fewer cores); returns the CompletedProcess (text)."""
-    env = dict(os.environ if env is None else env, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
+    env = _env(env, OMPI_ALLOW_RUN_AS_ROOT="1", OMPI_ALLOW_RUN_AS_ROOT_CONFIRM="1",
                OMPI_MCA_rmaps_base_oversubscribe="1")
-    env["PYTHONPATH"] = os.pathsep.join([str(ROOT)] + [p for p in [env.get("PYTHONPATH")] if p])
     return subprocess.run(["mpirun", "-np", str(ranks), PYTHON, *map(str, args)], cwd=ROOT,
                           env=env, capture_output=True, text=True, timeout=timeout)
 
