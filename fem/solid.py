@@ -34,6 +34,14 @@ from fem.material import State, Steel, tangent, update
 QUADRATURE_DEGREE = 4       # 3 × 3 × 3 Gauss points per hex: full integration of Q2
 
 
+def _destroy(*objects):
+    """Free PETSc objects now. With petsc4py 3.18 an object Python merely drops stays
+    allocated: 20 Jacobians of 47k dofs, dropped, held 1.77 GB; each replaced as a KSP's
+    operator, 194 MB; destroyed, 0.3 MB."""
+    for o in objects:
+        o.destroy()
+
+
 @dataclass
 class NewtonReport:
     converged: bool
@@ -163,6 +171,7 @@ class Solid:
         ksp.solve(g, z)
         ds = (self.unknown.residual() - g.dot(dx)) / (self.unknown.stiffness() - g.dot(z))
         dx.axpy(-ds, z)
+        _destroy(g, z)
         return ds
 
     def _linear_solver(self, A: PETSc.Mat) -> PETSc.KSP:
@@ -200,6 +209,7 @@ class Solid:
             A.assemble()
             ksp = self._linear_solver(A)
             ds = self._solve(ksp, b, dx)
+            _destroy(A)    # the KSP keeps its own reference until the next operator
             if ksp.getConvergedReason() < 0 or not np.all(np.isfinite(dx.array_r)) or not np.isfinite(ds):
                 # A failed factorisation is not reused. Destroyed, not only dropped: a
                 # dropped KSP kept its MUMPS factors (130 MB each on the push-bend blank).
@@ -213,7 +223,7 @@ class Solid:
             # step sets it right where halving would crawl), so the full step is taken.
             steps = [0.5 ** k for k in range(halvings + 1)]
             steps += [1.0] if not overshot else []
-            for step in steps:
+            for k, step in enumerate(steps):
                 self.u.x.array[:] = start
                 self.u.vector.axpy(-step, dx)
                 if s0 is not None:
@@ -225,16 +235,21 @@ class Solid:
                 if np.isfinite(new) and new < norm:
                     break
                 report.halvings += 1
+                if k < len(steps) - 1:
+                    _destroy(b_new)
             overshot = not (np.isfinite(new) and new < norm)
             report.iterations += 1
             if not np.isfinite(new):
+                _destroy(b_new)
                 break
+            _destroy(b)
             b, norm = b_new, new
             report.history.append(norm)
             h = report.history
             if len(h) > stall + 2 and min(h[-stall:]) > 0.5 * min(h[1:-stall]):
                 break
             self.update_stress(with_tangent=True)
+        _destroy(b, dx)
         report.residual, report.converged = norm, bool(norm <= tol)
         report.time_s = time.perf_counter() - t0
         return report
@@ -268,7 +283,9 @@ class Solid:
         with b.localForm() as local:
             local.array[:] -= self.point_forces
         b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
-        return float(b.dot(w.vector))
+        work = float(b.dot(w.vector))
+        _destroy(b)
+        return work
 
     def resultant(self, term) -> np.ndarray:
         """Σ over the nodes of a residual term's nodal values (3,): for a term in (u, v)
@@ -279,6 +296,7 @@ class Solid:
         b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
         n = self.V.dofmap.index_map.size_local * self.V.dofmap.index_map_bs
         local = b.array_r[:n].reshape(-1, 3).sum(axis=0)
+        _destroy(b)
         return self.comm.allreduce(local, op=MPI.SUM)
 
     def equivalent_plastic_strain(self) -> np.ndarray:

@@ -52,7 +52,8 @@ STAGE_FIELDS = {"kind": "", "status": "", "message": "", "steps": 0, "contacts":
                 "contacts_created": 0, "contacts_broken": 0, "newton_iterations": 0,
                 "active_set_changes": 0, "factorisations": 0, "cg_iterations": 0, "pinned": 0,
                 "held_dofs": 0, "unstable": 0, "slipping": 0, "geometric": False, "reverted": False,
-                "open_contacts": 0, "solve_time_s": 0.0,
+                "open_contacts": 0, "solve_time_s": 0.0, "factor_time_s": 0.0, "pull_time_s": 0.0,
+                "verify_time_s": 0.0, "factor_memory_mb": 0,
                 "model_ratio": NAN, "max_move_m": 0.0, "wall_time_s": 0.0, "elapsed_s": 0.0}
 
 
@@ -222,7 +223,8 @@ class Accelerator:
         pulled state."""
         t = time.perf_counter()
         state = self.pull()
-        row = {"kind": "solve", "ratio_before": state.ratio, "contacts": len(state.keys)}
+        row = {"kind": "solve", "ratio_before": state.ratio, "contacts": len(state.keys),
+               "pull_time_s": time.perf_counter() - t}
         for geometric in ((True, False) if self.settings.geometric else (False,)):
             row, keys = self._attempt(state, geometric, row)
             if not row["reverted"]:
@@ -245,11 +247,15 @@ class Accelerator:
                    cg_iterations=sol.linear_iterations, pinned=len(sol.pinned), held_dofs=sol.held_dofs,
                    unstable=sol.unstable, slipping=sol.slipping, open_contacts=sol.open_contacts,
                    solve_time_s=row.get("solve_time_s", 0.0) + sol.solve_time_s, model_ratio=sol.model_ratio,
+                   factor_time_s=row.get("factor_time_s", 0.0) + sol.factor_time_s,
+                   factor_memory_mb=self.linear.memory_mb,
                    max_move_m=float(np.abs(sol.du).max(initial=0.0)))
         if sol.status != "converged":
             return {**row, "ratio_after": state.ratio, "reverted": True}, state.keys
+        t = time.perf_counter()
         self.push(state, sol)
         ratio, keys = self.measure()
+        row["verify_time_s"] = row.get("verify_time_s", 0.0) + time.perf_counter() - t
         row.update(ratio_after=ratio, ratio_pushed=ratio, network_changed=keys != state.keys,
                    contacts_created=len(keys - state.keys), contacts_broken=len(state.keys - keys))
         if ratio >= state.ratio:

@@ -16,7 +16,8 @@ network, with that same damping in its dynamics phases), ``eq3.2-exact`` (exact 
 geometry first), and at the middle N ``eq3.2-cg`` (block-Jacobi CG in place of the
 MUMPS factorisation) and ``eq3.2-superlu`` (scipy's SuperLU in its place).
 Time: LIGGGHTS stepping only for the baseline (its ratio checks are not counted), the
-whole wall time for the accelerator. Ratio: :func:`orchestrator.accelerator.static_ratio`.
+whole wall time for the accelerator, each to the point from which the ratio stays at or
+below the tolerance. Ratio: :func:`orchestrator.accelerator.static_ratio`.
 Force error: relative L2 difference of the pair normal forces, and of the piston force,
 from the state with the lowest ratio reached at that N by any method (named).
 Units: SI.
@@ -26,6 +27,7 @@ from __future__ import annotations
 import argparse
 import copy
 import math
+import resource
 import time
 import tomllib
 from pathlib import Path
@@ -47,6 +49,7 @@ PRE_RATIO, PRE_TIME = 1e-6, 600.0   # the prepared state's ratio at rest, and th
 INCREMENT = 0.5           # piston increment, fraction of the mean pair overlap
 TOLERANCES = (1e-2, 1e-3, 1e-4)
 WINDOW, TRIGGER_FRACTION = 40, 0.002   # the accelerator's trigger: 40 steps, ≤ 0.2 % of contacts changed per check
+MEMORY_LIMIT = 16.0      # GB, default address-space cap (the machine has 23 GB)
 SWEEP = [(zeta, c) for zeta in (0.3, 0.7, 0.95) for c in (0.0, 300.0, 1000.0, 3000.0)]
 
 
@@ -85,15 +88,17 @@ def prepare(n: int, out: Path, say, friction: float | None = None) -> dict:
     top = scene.dem.positions()[:, 0].max() + scene.case.particles.diameter / 2
     at = scene.case.tube.straight_length
     scene.move_piston(at - top)
-    at, force, stiffness, step = top, 0.0, None, PRE_STEP / 2
+    at, force, stiffness, step, touched = top, 0.0, None, PRE_STEP / 2, False
     while not PRE_FORCE <= force <= 2 * PRE_FORCE:
         touching = force > 1e-6 * PRE_FORCE
+        touched |= touching
         if not touching:
             # Not touching yet: a tall column is still compacting under gravity, which
             # settling would wait out; the piston compacts it from the top instead, in
             # steps that double (a short column is compact already: a long first step
-            # rammed a 2k column to 24 times PRE_FORCE).
-            step = min(2 * step, COMPACT_STEP)
+            # rammed a 2k column to 24 times PRE_FORCE). Backed out past the contact,
+            # it goes back in by PRE_STEP.
+            step = PRE_STEP if touched else min(2 * step, COMPACT_STEP)
         elif stiffness is None or stiffness <= 0:
             step = PRE_STEP if force < PRE_FORCE else -PRE_STEP
         else:
@@ -123,7 +128,9 @@ def prepare(n: int, out: Path, say, friction: float | None = None) -> dict:
 
 
 class Run:
-    """One method from the prepared state: a trace of (time, ratio) and snapshots at crossings."""
+    """One method from the prepared state: a trace of (time, ratio) and, per tolerance, a
+    snapshot when the ratio crossed it for the last time (from then on it stayed below;
+    the ratio is not monotone, so a first crossing is not yet a relaxed state)."""
 
     def __init__(self, n: int, method: str, state: dict, damping: float, viscous: float, out: Path,
                  mode: str = "off", linear_solver: str = "direct", friction: float | None = None,
@@ -150,7 +157,9 @@ class Run:
     def observe(self, t: float, ratio: float, pairs, walls):
         self.trace.append((t, ratio))
         for tol in TOLERANCES:
-            if ratio <= tol and tol not in self.snapshots:
+            if ratio > tol:
+                self.snapshots.pop(tol, None)
+            elif tol not in self.snapshots:
                 self.snapshots[tol] = {"time_s": t, **self.snapshot(pairs, walls)}
         self.final = {"time_s": t, "ratio": ratio, **self.snapshot(pairs, walls)}
 
@@ -225,9 +234,14 @@ def main(argv=None) -> int:
                     help="sizes with a frictional packing too (default: the two smallest of --sizes)")
     ap.add_argument("--methods", nargs="+", default=None,
                     help="run only these methods (liggghts, eq3.2, eq3.2-exact, eq3.1, eq3.2-cg, eq3.2-superlu)")
+    ap.add_argument("--memory-limit", type=float, default=MEMORY_LIMIT,
+                    help="address-space cap of this process (GB): a factorisation beyond it fails with MUMPS' "
+                         "out-of-memory code, reported in the stage, instead of the kernel killing the run")
     ap.add_argument("--out", type=Path, default=OUT)
     a = ap.parse_args(argv)
     out = a.out
+    cap = int(a.memory_limit * 1e9)
+    resource.setrlimit(resource.RLIMIT_AS, (cap, cap))
     out.mkdir(parents=True, exist_ok=True)
 
     def say(text):
@@ -313,6 +327,10 @@ def profile(n: int, method: str, stages: list[dict]) -> dict:
     return {"n_particles": n, "method": method, "solves": len(solves),
             "reverted": sum(s["reverted"] for s in solves),
             "solve_s": sum(s["solve_time_s"] for s in solves),
+            "factorisation_s": sum(s["factor_time_s"] for s in solves),
+            "factorisation_memory_mb": max((s["factor_memory_mb"] for s in solves), default=0),
+            "pull_s": sum(s["pull_time_s"] for s in solves),
+            "push_verify_s": sum(s["verify_time_s"] for s in solves),
             "pull_push_verify_s": sum(s["wall_time_s"] - s["solve_time_s"] for s in solves),
             "dynamics_s": sum(s["wall_time_s"] for s in dynamics),
             "dynamics_steps": sum(s["steps"] for s in dynamics),

@@ -37,6 +37,8 @@ RANK_TOLERANCE = 1e-8   # a particle's own stiffness block with λmin < this·λ
 CG_MAX_ITERATIONS = 5000
 RECYCLE_ITERATIONS = 10    # CG steps preconditioned by the previous factorisation before a new one
 RECYCLE_TOLERANCE = 1e-10   # relative residual those CG steps must reach
+MUMPS_SINGULAR = -10        # MUMPS' INFOG(1) for a numerically singular matrix
+MUMPS_MEMORY = (-8, -9, -11, -12, -13, -14, -15, -19)   # its codes for too little memory
 LM_TRIES = 3            # shifts 0, 1e-3, 1e-2 of the Gauss–Newton diagonal
 OUTLIERS = 0.02         # at most this fraction of balls beyond the trust radius are held, not followed
 UNSTABLE_LIMIT = 0.3    # more than this fraction of balls unstable: the whole network is a mechanism
@@ -68,6 +70,7 @@ class Solution:
     active_set_changes: int = 0       # contacts opened or closed, summed over Newton steps
     factorisations: int = 0
     linear_iterations: int = 0        # CG iterations (block-Jacobi, or preconditioned by an earlier factorisation)
+    factor_time_s: float = 0.0        # of solve_time_s: the factorisations of the reused linear solver
     model_ratio: float = 0.0          # the model's own unbalanced ratio at the solution
     pinned: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # fully held particles
     held_dofs: int = 0                # dofs held fixed (no stiffness of their own)
@@ -228,6 +231,8 @@ class LinearSolver:
         self.kind, self.cg_tolerance, self.pivot = kind, cg_tolerance, pivot
         self.key, self.factor, self.shape = None, None, None
         self.factorisations = self.iterations = 0
+        self.factor_time = 0.0        # s spent factorising, summed
+        self.memory_mb = 0            # MUMPS' memory for the largest factorisation (INFOG(22), MB)
 
     def stale(self):
         """The matrices change (a new network): keep the factorisation, as a preconditioner only."""
@@ -242,7 +247,10 @@ class LinearSolver:
             dx = self._cg(h, r, spla.LinearOperator(h.shape, self.factor), RECYCLE_TOLERANCE, RECYCLE_ITERATIONS)
         if dx is None:
             if key != self.key:
+                t = time.perf_counter()
                 self.factor = _mumps(h) if self.kind == "direct" else _superlu(h, self.pivot)
+                self.factor_time += time.perf_counter() - t
+                self.memory_mb = max(self.memory_mb, getattr(self.factor, "memory_mb", 0))
                 self.key, self.shape = key, h.shape
                 self.factorisations += 1
             dx = self.factor(r)
@@ -285,35 +293,57 @@ def _superlu(h: sp.csr_matrix, pivot: float):
     return lu.solve
 
 
-def _mumps(h: sp.csr_matrix):
+def _mumps(h: sp.csr_matrix) -> "_MumpsFactor":
     """MUMPS symmetric LDLᵀ (with pivoting, so an indefinite h is fine) on this rank."""
-    from petsc4py import PETSc
+    return _MumpsFactor(h)
 
-    h = h.tocsr()
-    matrix = PETSc.Mat().createAIJ(size=h.shape, csr=(h.indptr, h.indices, h.data), comm=PETSc.COMM_SELF)
-    matrix.setOption(PETSc.Mat.Option.SYMMETRIC, True)
-    ksp = PETSc.KSP().create(PETSc.COMM_SELF)
-    ksp.setOperators(matrix)
-    ksp.setType("preonly")
-    pc = ksp.getPC()
-    pc.setType("cholesky")
-    pc.setFactorSolverType("mumps")
-    try:
-        ksp.setUp()
-    except PETSc.Error:
-        raise Mechanism("the stiffness matrix is exactly singular") from None
-    rhs, x = matrix.createVecLeft(), matrix.createVecRight()
 
-    def solve(r: np.ndarray) -> np.ndarray:
-        rhs.array[:] = r
+class _MumpsFactor:
+    """One MUMPS factorisation through PETSc, called as ``factor(r)`` for h⁻¹ r.
+
+    Its PETSc objects are destroyed with it: dropping the Python wrappers alone left the
+    preconditioner and its factors allocated (petsc4py 3.18: 19 MB per factorisation of a
+    60k-dof tridiagonal matrix, 20 MB per solve of the 2k benchmark packing)."""
+
+    def __init__(self, h: sp.csr_matrix):
+        from petsc4py import PETSc
+
+        self.error = PETSc.Error
+        h = h.tocsr()
+        self.matrix = PETSc.Mat().createAIJ(size=h.shape, csr=(h.indptr, h.indices, h.data), comm=PETSc.COMM_SELF)
+        self.matrix.setOption(PETSc.Mat.Option.SYMMETRIC, True)
+        self.ksp = PETSc.KSP().create(PETSc.COMM_SELF)
+        self.ksp.setOperators(self.matrix)
+        self.ksp.setType("preonly")
+        self.pc = self.ksp.getPC()
+        self.pc.setType("cholesky")
+        self.pc.setFactorSolverType("mumps")
+        self.rhs, self.x = self.matrix.createVecLeft(), self.matrix.createVecRight()
         try:
-            ksp.solve(rhs, x)
+            self.ksp.setUp()
         except PETSc.Error:
+            raise Mechanism("the stiffness matrix is exactly singular") from None
+        self.factor = factor = self.pc.getFactorMatrix()
+        status = factor.getMumpsInfog(1)
+        if status < 0 and status != MUMPS_SINGULAR:
+            raise EquilibriumError(f"MUMPS failed on {h.shape[0]} dofs: INFOG(1) = {status}, INFOG(2) = "
+                                   f"{factor.getMumpsInfog(2)}" + (" (out of memory)" if status in MUMPS_MEMORY else ""))
+        self.memory_mb = factor.getMumpsInfog(22)
+
+    def __call__(self, r: np.ndarray) -> np.ndarray:
+        self.rhs.array[:] = r
+        try:
+            self.ksp.solve(self.rhs, self.x)
+        except self.error:
             raise Mechanism("the stiffness matrix is singular (MUMPS solve failed)") from None
-        if ksp.getConvergedReason() < 0:
+        if self.ksp.getConvergedReason() < 0:
             raise Mechanism("the stiffness matrix is singular (MUMPS factorisation failed)")
-        return x.array.copy()
-    return solve
+        return self.x.array.copy()
+
+    def __del__(self):
+        for name in ("factor", "pc", "ksp", "matrix", "rhs", "x"):
+            if hasattr(self, name):
+                getattr(self, name).destroy()
 
 
 class Mechanism(Exception):
@@ -468,7 +498,7 @@ def solve(net: Network, force: np.ndarray, torque: np.ndarray | None = None,
     if linear is None or linear.kind != settings.linear_solver:
         linear = LinearSolver(settings.linear_solver, settings.cg_tolerance)
     linear.stale()
-    counts = linear.factorisations, linear.iterations
+    counts = linear.factorisations, linear.iterations, linear.factor_time
     p = _Problem(net, load, rot, settings.geometric)
     x = np.zeros(net.dofs(rot))
     rigid = None if rigid_modes is None or not len(rigid_modes) else np.asarray(rigid_modes, float)
@@ -477,6 +507,7 @@ def solve(net: Network, force: np.ndarray, torque: np.ndarray | None = None,
         if rot and net.m:
             x = _coulomb(p, x, settings, linear, sol, rigid)
     sol.factorisations, sol.linear_iterations = linear.factorisations - counts[0], linear.iterations - counts[1]
+    sol.factor_time_s = linear.factor_time - counts[2]
     if net.m:
         x[:3 * n] = shorten_freed(net, x[:3 * n].reshape(n, 3)).ravel()
     sol.du = x[:3 * n].reshape(n, 3)
