@@ -1,5 +1,5 @@
 """The coupled elbow scene on a short blank (LIGGGHTS + dolfinx, two increments of
-2 mm into the bend): its outputs, the tube's force balance, the front plug's load and
+1.5 mm into the bend): its outputs, the tube's force balance, the front plug's load and
 the balls kept in the bore. Units: SI, the FEM in mm."""
 from __future__ import annotations
 
@@ -12,17 +12,20 @@ from adapters.transfer import MM
 from orchestrator.case import parse_case
 
 ROOT = __import__("pathlib").Path(__file__).resolve().parent.parent
+STEP_MM = 1.5       # stroke per increment
 
 
 def small_elbow() -> dict:
-    """cases/elbow.toml on a 40 mm blank with 2 mm balls (about 3,900), elastic, 4 mm of stroke;
+    """cases/elbow.toml on a 40 mm blank with 2 mm balls (about 3,900), elastic, 3 mm of stroke;
     the filler pressed to 1 MPa first, a 3 mm leading plug in the front end (with the
-    case's 10 mm one this elastic blank's second increment stalls, see the README)."""
+    case's 10 mm one this elastic blank's second increment stalls, see the README). At
+    4 mm the full model may already collapse out of the bend plane (ovality 7.9 %, 5
+    FEM cutbacks, on one machine), which a half model cannot follow."""
     data = tomllib.loads((ROOT / "cases" / "elbow.toml").read_text())
     data["tube"]["straight_length"] = "40 mm"
     data["particles"]["diameter"] = "2 mm"
     data["die"]["leading_plug"] = "3 mm"
-    data["load"].update(stroke="4 mm", increments=2)
+    data["load"].update(stroke=f"{2 * STEP_MM} mm", increments=2)
     data["fem"].update(along=12)
     for key in ("yield_stress", "swift_strength", "swift_exponent"):
         data["fem"].pop(key)
@@ -41,7 +44,7 @@ def run_elbow(out, symmetry: str):
     scene.initialise()
     forces = []
     for k in (1, 2):
-        forces.append(scene.solve_increment(k, k * 2e-3)["piston_force"])
+        forces.append(scene.solve_increment(k, k * STEP_MM * MM)["piston_force"])
         scene.increment_done(k)
     front = scene.walls.mesh == scene.dem.wall_index("front")
     plug = (scene.walls.point[front], -scene.walls.force[front])
@@ -70,6 +73,8 @@ def test_the_half_model_gives_the_full_models_forming_force(elbows):
     assert half[1]["model"]["symmetry"].startswith("half model")
     assert half[1]["particles"] == pytest.approx(full[1]["particles"] / 2, rel=0.01)
     assert half[1]["fem_dofs"] < 0.6 * full[1]["fem_dofs"]
+    # The premise: the full model stays symmetric (no collapse out of the bend plane).
+    assert half[1]["max_ovality"] == pytest.approx(full[1]["max_ovality"], rel=0.1)
     np.testing.assert_allclose(half[5], full[5], rtol=0.02)
     assert half[1]["bend_angle_deg"] == pytest.approx(full[1]["bend_angle_deg"], rel=0.01)
     assert half[4][:, 2].min() > 0          # every ball behind the symmetry plane
@@ -78,7 +83,7 @@ def test_the_half_model_gives_the_full_models_forming_force(elbows):
 def test_elbow_writes_what_a_forming_engineer_reads(elbow):
     scene, summary, out, *_ = elbow
     assert summary["status"] == "completed" and summary["increments_done"] == 2
-    assert summary["stroke_mm"] == pytest.approx(4.0)
+    assert summary["stroke_mm"] == pytest.approx(2 * STEP_MM)
     assert 0 < summary["bend_angle_deg"] < 10
     for key in ("forming_force_N", "fem_dofs", "fem_time_s", "accel_time_s", "max_ovality", "wrinkle_mm"):
         assert np.isfinite(summary[key]), key
@@ -120,7 +125,7 @@ def test_the_front_plug_load_keeps_force_and_moment(elbow):
 
 
 def test_the_balls_stay_in_the_bore(elbow):
-    """After the sections carried the balls 4 mm down the die, every ball is inside the
+    """After the sections carried the balls 3 mm down the die, every ball is inside the
     deformed tube: its centre within r_i − (radius − overlap) of the die centreline."""
     scene, *_, balls = elbow
     d = scene.tube.setup.die.distance_numpy(balls / MM)
