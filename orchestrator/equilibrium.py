@@ -248,7 +248,7 @@ class LinearSolver:
         if dx is None:
             if key != self.key:
                 t = time.perf_counter()
-                self.factor = _mumps(h) if self.kind == "direct" else _superlu(h, self.pivot)
+                self.factor = _MumpsFactor(h) if self.kind == "direct" else _superlu(h, self.pivot)
                 self.factor_time += time.perf_counter() - t
                 self.memory_mb = max(self.memory_mb, getattr(self.factor, "memory_mb", 0))
                 self.key, self.shape = key, h.shape
@@ -293,13 +293,9 @@ def _superlu(h: sp.csr_matrix, pivot: float):
     return lu.solve
 
 
-def _mumps(h: sp.csr_matrix) -> "_MumpsFactor":
-    """MUMPS symmetric LDLᵀ (with pivoting, so an indefinite h is fine) on this rank."""
-    return _MumpsFactor(h)
-
-
 class _MumpsFactor:
-    """One MUMPS factorisation through PETSc, called as ``factor(r)`` for h⁻¹ r.
+    """MUMPS symmetric LDLᵀ of h (with pivoting, so an indefinite h is fine) on this rank,
+    through PETSc; called as ``factor(r)`` for h⁻¹ r.
 
     Its PETSc objects are destroyed with it: dropping the Python wrappers alone left the
     preconditioner and its factors allocated (petsc4py 3.18: 19 MB per factorisation of a
