@@ -13,7 +13,7 @@ DEBIAN_PACKAGES = liggghts libliggghts-dev liggghts-doc python3-dolfinx python3-
 	python3-pytest python3-tqdm python3-pint python3-pydantic openmpi-bin libopenblas0-pthread
 STAMP = .cache/setup.stamp
 
-.PHONY: setup run test settle compress bulge compare-bulge elbow elbow-paper compare-elbow elbow-small compare-half tradeoff tradeoff-elbow settle-mpi elbow-mpi mpi-small bench-accel validate-fem push-bend perf-fem clean
+.PHONY: setup run test settle compress bulge compare-bulge elbow elbow-paper compare-elbow elbow-small compare-half tradeoff tradeoff-elbow settle-mpi elbow-mpi mpi-small bench-accel extremes validate-fem push-bend perf-fem clean
 setup: $(STAMP)
 $(STAMP): Makefile
 	@missing=$$(for p in $(DEBIAN_PACKAGES); do dpkg-query -W -f='$${Status}\n' $$p 2>/dev/null \
@@ -107,6 +107,10 @@ mpi-small: setup
 # The accelerator against tuned pure LIGGGHTS at N = 2k, 10k, 40k (long: ~1 h; not a CI test).
 bench-accel: setup
 	$(PYTHON) -m orchestrator.bench $(BENCH_ARGS)
+
+# The short elbow at the edges of the process window, 15 cases one after another (about 1 h; not a CI test).
+extremes: setup
+	$(PYTHON) -m orchestrator extremes --out runs/extremes
 
 # The tube model against analytic solutions (fine meshes; the tests run coarser ones).
 validate-fem: setup

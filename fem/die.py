@@ -114,6 +114,8 @@ class DieContact:
         if friction > 0:
             self.term -= ufl.dot(self.friction_traction, v) * ds
         solid.add_residual(self.term)
+        self._energy = fem.form(0.5 * pressure * ufl.max_value(self.gap, 0.0) * ds)
+        self._slip_work = None if friction == 0 else fem.form(-ufl.dot(self.friction_traction, slip_t) * ds)
 
     def begin_increment(self):
         self.start.x.array[:] = self.solid.u.x.array
@@ -126,6 +128,17 @@ class DieContact:
         """∫ k⟨g⟩₊ dA (N): the die's total normal force magnitude."""
         local = fem.assemble_scalar(fem.form(self.pressure * self.ds))
         return self.solid.comm.allreduce(local, op=MPI.SUM)
+
+    def penalty_energy(self) -> float:
+        """½ ∫ k⟨g⟩₊² dA (N·mm): the energy stored in the penalty now."""
+        return self.solid.comm.allreduce(fem.assemble_scalar(self._energy), op=MPI.SUM)
+
+    def slip_dissipation(self) -> float:
+        """∫ μ k⟨g⟩₊ |s|² / √(|s|² + ε²) dA (N·mm): the friction's work against the slip s
+        since :meth:`begin_increment` (0 without friction)."""
+        if self._slip_work is None:
+            return 0.0
+        return self.solid.comm.allreduce(fem.assemble_scalar(self._slip_work), op=MPI.SUM)
 
     def max_penetration(self, points: np.ndarray) -> float:
         """Largest penetration (mm) over deformed points (k, 3) of the outer wall."""

@@ -64,6 +64,16 @@ class Steel:
         e0 = (self.yield_stress / self.strength) ** (1 / self.exponent)
         return self.strength * (e0 + eps_p) ** self.exponent
 
+    def flow_work(self, eps_p):
+        """∫₀^ε̄p σy dε̄p (MPa = N·mm/mm³): the plastic work per unit reference volume, exact."""
+        if self.yield_stress is None:
+            return 0 * eps_p
+        if self.exponent == 0:
+            return self.yield_stress * eps_p
+        n = self.exponent
+        e0 = (self.yield_stress / self.strength) ** (1 / n)
+        return self.strength / (n + 1) * ((e0 + eps_p) ** (n + 1) - e0 ** (n + 1))
+
     def hardening(self, eps_p):
         """dσy/dε̄p (MPa)."""
         if self.exponent == 0:
@@ -168,6 +178,25 @@ def update(steel: Steel, model: str, F: np.ndarray, state: State) -> tuple[np.nd
     plastic = Finv @ be @ np.swapaxes(Finv, 1, 2) * (J ** (2 / 3))[:, None, None] \
         if model == "finite_strain_j2" else state.plastic
     return P, State(plastic, eps_p)
+
+
+def stored_energy(steel: Steel, model: str, F: np.ndarray, state: State) -> np.ndarray:
+    """Elastic energy per unit reference volume (k,) (MPa = N·mm/mm³) at deformation
+    gradients F (k, 3, 3) with the committed ``state``: the potential whose derivative is
+    :func:`update`'s elastic stress, ½K tr(ε)² + μ|dev ε − εp|² (small strain) or
+    ¼K(J² − 1) − ½K ln J + ½μ(tr b̄e − 3 (det b̄e)^⅓) (finite strain; the return map
+    keeps tr b̄e, so det b̄e drifts from 1 and the energy is taken from the stress-free
+    state of the present C̄p⁻¹, where b̄e = (det b̄e)^⅓ I)."""
+    K, mu = steel.bulk, steel.shear
+    if model in ("small_strain_j2", "linear_elastic"):
+        eps = 0.5 * (F + np.swapaxes(F, 1, 2)) - np.eye(3)
+        e = _dev(eps) - state.plastic
+        return 0.5 * K * np.trace(eps, axis1=1, axis2=2) ** 2 + mu * np.einsum("kij,kij->k", e, e)
+    J = np.linalg.det(F)
+    Fbar = F * (J ** (-1 / 3))[:, None, None]
+    be = Fbar @ state.plastic @ np.swapaxes(Fbar, 1, 2)
+    free = 3 * np.cbrt(np.linalg.det(state.plastic))      # tr b̄e where τ = 0 (det b̄e = det C̄p⁻¹)
+    return 0.25 * K * (J ** 2 - 1) - 0.5 * K * np.log(J) + 0.5 * mu * (np.trace(be, axis1=1, axis2=2) - free)
 
 
 def tangent(steel: Steel, model: str, F: np.ndarray, state: State) -> tuple[np.ndarray, np.ndarray, State]:

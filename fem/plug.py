@@ -63,6 +63,7 @@ class LeadingPlug:
         solid.add_residual(self.term)
         self._forms = (fem.form(-penalty * ufl.dot(gap, along) * ds), fem.form(-penalty * ufl.dot(along, solid.v) * ds),
                        fem.form(penalty * ufl.dot(along, along) * ds))
+        self._energy = fem.form(0.5 * penalty * ufl.dot(gap, gap) * ds)
         self.set(station)
 
     @property
@@ -90,6 +91,10 @@ class LeadingPlug:
 
     def _scalar(self, form) -> float:
         return self.solid.comm.allreduce(fem.assemble_scalar(form), op=MPI.SUM)
+
+    def tie_energy(self) -> float:
+        """½ ∫ k |x − x_t|² dA (N·mm): the energy stored in the tie now."""
+        return self._scalar(self._energy)
 
     def reaction(self) -> np.ndarray:
         """Force (3,) N of the plug on the tube through the front face."""

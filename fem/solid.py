@@ -29,7 +29,7 @@ from dolfinx.fem import petsc as fpetsc
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from fem.material import State, Steel, tangent, update
+from fem.material import State, Steel, stored_energy, tangent, update
 
 QUADRATURE_DEGREE = 4       # 3 × 3 × 3 Gauss points per hex: full integration of Q2
 
@@ -298,6 +298,25 @@ class Solid:
         local = b.array_r[:n].reshape(-1, 3).sum(axis=0)
         _destroy(b)
         return self.comm.allreduce(local, op=MPI.SUM)
+
+    def integral(self, values: np.ndarray) -> float:
+        """∫ f dX over the body of a field given at the quadrature points (cells × nq,
+        the layout of :attr:`state`)."""
+        if not hasattr(self, "_point_field"):
+            q = ufl.FiniteElement("Quadrature", self.mesh.ufl_cell(), QUADRATURE_DEGREE, quad_scheme="default")
+            self._point_field = fem.Function(fem.FunctionSpace(self.mesh, q))
+            self._point_integral = fem.form(self._point_field * self.dx)
+            self._point_dofs = self._point_field.function_space.dofmap.list.array
+        self._point_field.x.array[self._point_dofs] = values
+        return self.comm.allreduce(fem.assemble_scalar(self._point_integral), op=MPI.SUM)
+
+    def elastic_energy(self) -> float:
+        """Stored elastic energy (N·mm) at the present u and the committed state."""
+        return self.integral(stored_energy(self.steel, self.model, self._deformation_gradients(), self.state))
+
+    def plastic_work(self) -> float:
+        """∫ ∫σy dε̄p dX (N·mm): the plastic dissipation of the committed state."""
+        return self.integral(self.steel.flow_work(self.state.eps_p))
 
     def equivalent_plastic_strain(self) -> np.ndarray:
         """ε̄p per quadrature point, shape (cells, nq)."""

@@ -27,6 +27,9 @@ from fem.transfer import InnerWall, SharedNodes, nodal_forces, plug_loads
 from meshes.blank import FRONT, INNER, OUTER, REAR, SYMMETRY, Blank, build
 
 
+WORK = ("punch", "punch_force", "loads", "predictor", "die_friction")   # Tube.work: N·mm, the punch force in N
+
+
 @dataclass(frozen=True)
 class TubeSetup:
     blank: Blank
@@ -34,6 +37,7 @@ class TubeSetup:
     model: str                       # see fem.material.MODELS
     die: Die | None = None
     max_cutbacks: int = 5
+    first_step: float = 1 / 16       # the first sub-step of the first stroke, fraction of its increment (see advance)
     foundation: float = 0.0          # N/mm³: filler stiffness predictor on the inner wall (0: none)
     front_plug: float = 0.0          # mm: length of the leading plug inside the front end (0: none)
     newton_rtol: float = 1e-8
@@ -77,7 +81,9 @@ class Tube:
         self._rate.reshape(-1, 3)[:, 0] = 1.0
         self._plug_rate = 1.0
         self._substep = None                                  # mm: the last converged sub-step's stroke
-        self._foundation_term = None
+        self._start = fem.Function(self.solid.V)             # u at the start of the sub-step
+        self.work = dict.fromkeys(WORK, 0.0)
+        self._foundation_term = self._foundation_work = None
         if setup.foundation > 0:
             self._foundation_term = self._foundation(setup.foundation)
             self.solid.add_residual(self._foundation_term)
@@ -145,6 +151,10 @@ class Tube:
         F0 = ufl.Identity(3) + ufl.grad(self._predicted)
         n = ufl.dot(ufl.inv(F0).T, ufl.FacetNormal(self.mesh))
         n = n / ufl.sqrt(ufl.dot(n, n))
+        # Its work on the tube over the sub-step's straight path from _start to u (exact:
+        # the force is linear in u, its normal fixed by the prediction).
+        mean, step = 0.5 * (s.u + self._start), s.u - self._start
+        self._foundation_work = fem.form(-k * ufl.dot(mean - self._predicted, n) * ufl.dot(step, n) * self.ds_inner)
         return ufl.dot(ufl.dot(s.u - self._predicted, n) * k * n, s.v) * self.ds_inner
 
     def foundation_force(self) -> np.ndarray:
@@ -183,13 +193,16 @@ class Tube:
         first sub-step is 1.5 × the last converged one (from the last advance, as in
         ABAQUS), at most the whole increment. A sub-step that fails is undone and
         halved, up to max_cutbacks times in a row; after a success the step grows back
-        (×1.5, up to the whole remainder)."""
+        (×1.5, up to the whole remainder). The tube's first stroke starts with the
+        sub-step first_step: the punch force rises from 0 to its plastic plateau over a
+        few hundredths of a mm, which one sub-step of a whole increment would take as a
+        single elastic-plastic step and its work as a single trapezoid."""
         t0 = time.perf_counter()
         s = self.setup
         inc = Increment(self.stroke, False, 0, 0, 0, 0.0)
         s0, f0, f1 = self.stroke, self.solid.point_forces.copy(), self.loads.copy()
         span = abs(stroke - s0)
-        step = 1.0 if span == 0 or self._substep is None else min(1.0, 1.5 * self._substep / span)
+        step = 1.0 if span == 0 else s.first_step if self._substep is None else min(1.0, 1.5 * self._substep / span)
         done, cuts = 0.0, 0                      # fraction of the increment reached, cutbacks in a row
         while done < 1.0:
             part = 1.0 if done + step > 1.0 - 1e-12 else done + step
@@ -199,6 +212,7 @@ class Tube:
                 if contact is not None:
                     contact.begin_increment()
             start = self.solid.u.x.array.copy()
+            self._start.x.array[:] = start
             self.solid.u.x.array[:] += self._rate * (target - self.stroke)
             if self.plug is not None:
                 station = self.plug.value
@@ -211,6 +225,7 @@ class Tube:
             inc.newton_iterations += report.iterations
             if report.converged:
                 self.solid.commit()
+                self._account(target, f0 + done * (f1 - f0), start)
                 if target != self.stroke:
                     self._substep = abs(target - self.stroke)
                     self._rate = (self.solid.u.x.array - start) / (target - self.stroke)
@@ -232,6 +247,43 @@ class Tube:
         inc.stroke, inc.converged = self.stroke, done == 1.0
         inc.time_s = time.perf_counter() - t0
         return inc
+
+    def _account(self, target: float, loads_before: np.ndarray, u_before: np.ndarray):
+        """Add a converged sub-step from stroke self.stroke to ``target`` to :attr:`work`:
+        the punch's and the nodal loads' work by the trapezoid rule, the stiffness
+        predictor's (exact on the straight path), the die friction's dissipation (its
+        slip since the sub-step began)."""
+        punch = self.forming_force()
+        w = self.work
+        w["punch"] += 0.5 * (w["punch_force"] + punch) * (target - self.stroke)
+        w["punch_force"] = punch
+        w["loads"] += 0.5 * self.nodal_work(loads_before + self.solid.point_forces, self.solid.u.x.array - u_before)
+        if self._foundation_work is not None:
+            w["predictor"] += self.mesh.comm.allreduce(fem.assemble_scalar(self._foundation_work), op=MPI.SUM)
+        if self.contact is not None:
+            w["die_friction"] += self.contact.slip_dissipation()
+
+    def nodal_work(self, f: np.ndarray, u: np.ndarray) -> float:
+        """f · u (N·mm) over the tube for a nodal force array f (N, Function layout, ghost
+        entries partial, as the loads) and a displacement array u (mm, ghosts current)."""
+        return self.mesh.comm.allreduce(float(np.dot(f, u)), op=MPI.SUM)
+
+    def energy(self) -> dict:
+        """The tube's energy account since stroke 0 (N·mm): the work done on it (punch,
+        nodal loads, stiffness predictor), what it stores (elastic energy; the penalty
+        springs of the die, the plug's support and its tie) and dissipates (plastic work
+        ∫σy dε̄p, die friction), and ``residual``: work in − stored − dissipated, the
+        error of the FEM's increments (trapezoid work against exact state energies)."""
+        w = self.work
+        penalty = sum(c.penalty_energy() for c in (self.contact, self._plug_support) if c is not None)
+        if self.plug is not None:
+            penalty += self.plug.tie_energy()
+        out = {"punch_work": w["punch"], "load_work": w["loads"], "predictor_work": w["predictor"],
+               "elastic": self.solid.elastic_energy(), "penalty": penalty,
+               "plastic": self.solid.plastic_work(), "die_friction": w["die_friction"]}
+        out["residual"] = (out["punch_work"] + out["load_work"] + out["predictor_work"] - out["elastic"]
+                           - out["penalty"] - out["plastic"] - out["die_friction"])
+        return out
 
     # --- checkpoint ----------------------------------------------------------------------
 
@@ -267,6 +319,7 @@ class Tube:
         arrays.update({k: arrays[k][order] for k in points})
         arrays["scalars"] = np.array([self.stroke, np.nan if self._substep is None else self._substep,
                                       self._plug_rate, np.nan if self.plug is None else self.plug.value])
+        arrays["work"] = np.array([self.work[k] for k in WORK])
         return arrays
 
     def restart(self, arrays: dict[str, np.ndarray]):
@@ -290,6 +343,7 @@ class Tube:
         self.solid.state = self.solid.trial = State(plastic.reshape(-1, *plastic.shape[2:]), eps_p.ravel())
         stroke, substep, self._plug_rate, station = (float(v) for v in arrays["scalars"])
         self.stroke, self._substep = stroke, None if np.isnan(substep) else substep
+        self.work = dict(zip(WORK, (float(v) for v in arrays["work"])))
         if self.plug is not None:
             self.plug.set(station)
 

@@ -1,10 +1,11 @@
 """``make bench-accel``: the equilibrium accelerator against tuned pure-LIGGGHTS relaxation.
 
 For each size N a ``compress`` packing (cases/compress.toml, tube lengthened to hold N
-balls) is prepared once by LIGGGHTS alone: fill, settle, the piston pushed on (by
-steps doubling from PRE_STEP up to COMPACT_STEP while it touches no ball, then towards
-1.2 PRE_FORCE on the measured column stiffness, PRE_STEP … 20 PRE_STEP, back out if it
-passes 2 PRE_FORCE) until it carries PRE_FORCE to 2 PRE_FORCE, then relaxed to PRE_RATIO.
+balls) is prepared once by LIGGGHTS alone: fill, settle, the piston moved on at 0.5 m/s
+until it carries PRE_FORCE while moving, a settle, then pushed on (by steps doubling
+from PRE_STEP up to COMPACT_STEP while it touches no ball, then towards 1.2 PRE_FORCE
+on the measured column stiffness, PRE_STEP … 20 PRE_STEP, back out if it passes
+2 PRE_FORCE) until it carries PRE_FORCE to 2 PRE_FORCE at rest, then relaxed to PRE_RATIO.
 Its centres are cached in runs/bench-accel/state-N.npz. Every method then
 starts from them in a fresh LIGGGHTS: same centres, at rest, no contact history, the
 piston pushed further in by INCREMENT × the mean pair overlap. All methods of one N run
@@ -45,6 +46,7 @@ OUT = ROOT / "runs" / "bench-accel"
 PRE_FORCE = 200.0         # N, piston force of the prepared state
 PRE_STEP = 0.05e-3        # m, piston steps while preparing
 COMPACT_STEP = 2e-3       # m, piston steps while it touches no ball yet
+RAMP_STEP = 0.1e-3        # m, piston travel between force readings while it moves on
 PRE_RATIO, PRE_TIME = 1e-6, 600.0   # the prepared state's ratio at rest, and the time allowed for it (s)
 INCREMENT = 0.5           # piston increment, fraction of the mean pair overlap
 TOLERANCES = (1e-2, 1e-3, 1e-4)
@@ -84,11 +86,22 @@ def prepare(n: int, out: Path, say, friction: float | None = None) -> dict:
     data["load"]["piston_speed"] = "0.5 m/s"
     scene = DemScene(parse_case(data), BASE_CASE, out / f"prepare-{n}")
     scene.initialise()
-    # The piston travels to the settled top, then on in steps until it carries PRE_FORCE.
+    # The piston travels to the settled top, then on at the preparation speed, its force
+    # read every RAMP_STEP, until it carries PRE_FORCE while moving (a tall column is still
+    # compacting under gravity; settling after each step took over an hour at 40k and had
+    # reached 20 N), then settles; then on in steps until it carries PRE_FORCE at rest.
     top = scene.dem.positions()[:, 0].max() + scene.case.particles.diameter / 2
     at = scene.case.tube.straight_length
     scene.move_piston(at - top)
-    at, force, stiffness, step, touched = top, 0.0, None, PRE_STEP / 2, False
+    at, force = top, 0.0
+    while force < PRE_FORCE:
+        scene.move_piston(RAMP_STEP)
+        at -= RAMP_STEP
+        force = scene.dem.wall_force("piston", scene.measure()["walls"])[0]
+        say(f"prepare N = {n}: piston at {at * 1e3:.3f} mm, force {force:.4g} N (moving)")
+    force = scene.dem.wall_force("piston", scene.settle("prepare", min_time=scene.case.load.relax_time)["walls"])[0]
+    say(f"prepare N = {n}: piston at {at * 1e3:.3f} mm, force {force:.4g} N (settled)")
+    stiffness, step, touched = None, PRE_STEP / 2, False
     while not PRE_FORCE <= force <= 2 * PRE_FORCE:
         touching = force > 1e-6 * PRE_FORCE
         touched |= touching

@@ -237,6 +237,16 @@ class Die(Section):
     leading_plug: float = Q("m", 0.0, ge=0, le=1.0)   # rigid plug in the front end, riding the die centreline (0: none)
 
 
+class Limits(Section):
+    """elbow: where a run stops, its cause named (the README's operating window)."""
+    die_penetration: float = Field(0.1, gt=0, le=10, description="largest die penetration, fraction of the wall "
+                                                                 "thickness")
+    wrinkle: float = Field(0.25, gt=0, le=100, description="wrinkling onset: the wrinkle indicator (inner arc), "
+                                                           "fraction of the wall thickness")
+    energy_residual: float = Field(0.05, gt=0, le=1, description="largest |energy-balance residual|, fraction of the "
+                                                                 "punch work (orchestrator.energy)")
+
+
 class Case(BaseModel):
     class Config:
         extra = "forbid"
@@ -251,6 +261,7 @@ class Case(BaseModel):
     output: Output = Output()
     fem: Fem = Fem()
     die: Die = Die()
+    limits: Limits = Limits()
 
     @root_validator(skip_on_failure=True)
     def _consistency(cls, v):

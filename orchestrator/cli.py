@@ -1,4 +1,4 @@
-"""Command line: ``python3 -m orchestrator {validate,run,compare,tradeoff,dem-script} ...``.
+"""Command line: ``python3 -m orchestrator {validate,run,compare,tradeoff,extremes,dem-script} ...``.
 
 Exit codes: 0 ok, 1 runtime failure, 2 bad input.
 """
@@ -48,6 +48,13 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--set", nargs=2, action="append", default=[], metavar=("KEY", "VALUE"),
                    help="a setting changed in every run of the sweep, e.g. --set load.stroke '7.85 mm'")
     t.add_argument("--out", type=Path, default=None, help="output folder (default runs/tradeoff-<case name>)")
+    x = sub.add_parser("extremes", help="the elbow at the edges of the process window: results.json and a table",
+                       description="Run the short coupled elbow with its settings at the edges of the process "
+                                   "window, one at a time (orchestrator.extremes); writes DIR/results.json and "
+                                   "DIR/extremes.png.")
+    x.add_argument("--out", type=Path, default=Path("runs/extremes"), help="output folder (default runs/extremes)")
+    x.add_argument("--only", nargs="+", default=None, metavar="LABEL", help="only these cases, e.g. default kn/10")
+    x.add_argument("--time-limit", type=float, default=None, help="s per case (default 1800)")
     d = sub.add_parser("dem-script", help="run a plain LIGGGHTS input deck through the binding",
                        description="Run an ordinary LIGGGHTS input file in-process through libliggghts, "
                                    "with the same screen and log output as the liggghts binary.")
@@ -172,6 +179,21 @@ def _tradeoff(a) -> int:
     return EXIT_OK
 
 
+def _extremes(a) -> int:
+    from orchestrator import extremes
+
+    if a.time_limit is not None and not a.time_limit > 0:
+        _report(f"--time-limit {a.time_limit:g}: must be > 0 (s)")
+        return EXIT_BAD_INPUT
+    try:
+        rows = extremes.run_all(a.out, a.only, a.time_limit or extremes.TIME_LIMIT)
+    except CaseError as e:
+        _report("\n".join(e.messages))
+        return EXIT_BAD_INPUT
+    extremes.report(rows, a.out)
+    return EXIT_OK
+
+
 def main(argv=None) -> int:
     a = _parser().parse_args(argv)
     if a.cmd == "validate":
@@ -184,6 +206,11 @@ def main(argv=None) -> int:
         if code != EXIT_OK:
             return code
         out = a.out or Path("runs") / a.case.stem
+        wildcard = sorted(set("*%") & set(str(out)))
+        if wildcard:
+            _report(f"--out {out}: contains {' and '.join(repr(c) for c in wildcard)}, which LIGGGHTS replaces in "
+                    "the file names of its restart files (the time step, the rank); name the folder without them")
+            return EXIT_BAD_INPUT
         try:
             out.mkdir(parents=True, exist_ok=True)
             if not os.access(out, os.W_OK):
@@ -212,6 +239,8 @@ def main(argv=None) -> int:
         return EXIT_OK
     if a.cmd == "tradeoff":
         return _tradeoff(a)
+    if a.cmd == "extremes":
+        return _extremes(a)
     if not a.deck.is_file():
         _report(f"{a.deck}: no such LIGGGHTS input file")
         return EXIT_BAD_INPUT

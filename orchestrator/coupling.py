@@ -34,7 +34,8 @@ from fem.material import Steel, choose_model
 from fem.tube import Tube, TubeSetup
 from meshes.blank import Blank
 from meshes.tube import Centreline, TriMesh, disc
-from orchestrator.scenes import DemScene, Divergence, model_block
+from orchestrator.energy import JOULE_PER_NMM, balance, contact_energy, kinetic_energy
+from orchestrator.scenes import DemScene, Divergence, SceneError, model_block
 
 PA_PER_MPA = 1e6
 PRECOMPRESS_STEPS = 20
@@ -291,6 +292,7 @@ class ElbowScene(CoupledScene):
     plug_offset = 0.0     # m: the punch face this far into the tube from its rear end
     follow_updates = 0    # wall updates so far
     precompression = None
+    account = None        # the filler's side of orchestrator.energy's account (J, N)
 
     def open(self, piston_at: float | None = None, point=None):
         tube, die = self.case.tube, self.case.die
@@ -358,7 +360,15 @@ class ElbowScene(CoupledScene):
     def start(self):
         super().start()
         self.precompress()
-        self.walls = self.measure()["walls"]
+        state = self.measure()
+        self.walls = state["walls"]
+        self.load_filler(self.walls)
+        if self.precompression is not None:
+            state = self.preload_tube()
+            self.precompression["tube_preloaded"] = True
+        self.account = {"filler_initial": self.filler_energy(state)[0], "punch_face_force": self.punch_push(self.walls),
+                        "punch_face_work": 0.0, "wall_work": 0.0,
+                        "tube_initial": self.tube_energy()}
         self.say(f"elbow: {self.dem.lmp.natoms} balls, FEM {self.tube.solid.V.dofmap.index_map.size_global * 3} "
                  f"dofs, filler weight {self.filler_weight():.3g} N (gravity "
                  f"{'on' if self.case.dem.gravity > 0 else 'off'})")
@@ -368,14 +378,14 @@ class ElbowScene(CoupledScene):
         and the filler forces the next FEM increment is loaded with."""
         values, arrays = super().checkpoint_state()
         values.update(plug_offset=self.plug_offset, follow_updates=self.follow_updates,
-                      precompression=self.precompression)
+                      precompression=self.precompression, account=self.account)
         arrays.update({f"walls.{f.name}": getattr(self.walls, f.name) for f in fields(WallContacts)})
         return values, arrays
 
     def restore_state(self, values: dict, arrays: dict[str, np.ndarray]):
         super().restore_state(values, arrays)
         self.plug_offset, self.follow_updates = values["plug_offset"], values["follow_updates"]
-        self.precompression = values["precompression"]
+        self.precompression, self.account = values["precompression"], values["account"]
         self.walls = WallContacts(**{f.name: arrays[f"walls.{f.name}"] for f in fields(WallContacts)})
 
     def precompress(self):
@@ -406,6 +416,18 @@ class ElbowScene(CoupledScene):
                      f"{force:.4g} N (target {target:.4g} N)")
         self.precompression = {"offset_m": self.plug_offset, "force_N": force, "target_N": target}
 
+    def preload_tube(self) -> dict:
+        """The pressed filler's forces on the tube before the punch moves (an FEM step at
+        stroke 0), the balls carried with the wall and relaxed again: the state bending
+        starts from, so that the first increment's loads do not rise from nothing."""
+        before = self.wall_points()
+        self.advance_tube(self.tube.stroke, time.perf_counter())
+        self.follow_tube(before, self.wall_points())
+        state = self.settle("precompress: the tube under the filler")
+        self.walls = state["walls"]
+        self.load_filler(self.walls)
+        return state
+
     def punch_push(self, walls) -> float:
         """The punch face's force on the filler along the punch axis (N, whole tube)."""
         return -self.whole(self.dem.wall_force("punch", walls))[0]
@@ -419,22 +441,83 @@ class ElbowScene(CoupledScene):
         docstring; the relaxed state checked (DemScene.check)."""
         load = self.case.load
         self.inject_solver_faults(k)
-        before = self.wall_points()
+        before, u, start = self.wall_points(), self.tube.solid.u.x.array.copy(), self.tube.stroke * MM
         fem = self.solve_tube(stroke)
         self.follow_tube(before, self.wall_points())
         label = f"increment {k} (stroke {stroke * 1e3:.4g} mm)"
         state = self.settle(label, min_time=load.relax_time, max_time=max(load.relax_time, self.case.dem.max_settle_time))
         self.check(label, state)
         self.walls = state["walls"]
+        fem["forces"] = self.load_filler(self.walls)
+        self.account_filler(start, stroke, u)
         self.record_tube(k, fem)
-        return self.record_elbow(k, stroke, state, fem)
+        row = self.record_elbow(k, stroke, state, fem)
+        self.check_limits(row)
+        return row
+
+    def check_limits(self, row: dict):
+        """Stop the run (a SceneError naming the cause) where the increment just recorded
+        passed one of the case's [limits]: no smaller increment undoes those."""
+        limits, t = self.case.limits, self.case.tube.wall_thickness / MM
+        at = f"at stroke {row['stroke'] * 1e3:.3g} mm"
+        energy = row["energy_relative_residual"]
+        for passed, cause in [
+                (row["wrinkle_mm"] > limits.wrinkle * t,
+                 f"wrinkling onset {at}: wrinkle indicator {row['wrinkle_mm']:.3g} mm > limits.wrinkle "
+                 f"{limits.wrinkle:g} x t"),
+                (row["max_die_penetration_mm"] > limits.die_penetration * t,
+                 f"die penetration above tolerance {at}: {row['max_die_penetration_mm']:.3g} mm > "
+                 f"limits.die_penetration {limits.die_penetration:g} x t"),
+                (not abs(energy) <= limits.energy_residual,
+                 f"energy balance residual above bound {at}: {100 * energy:.3g} % of the punch work > "
+                 f"limits.energy_residual {100 * limits.energy_residual:g} %")]:
+            if passed:
+                raise SceneError(cause)
 
     def solve_tube(self, stroke: float) -> dict:
-        """The FEM increment to ``stroke`` (m) under the last DEM state's filler forces."""
-        t = time.perf_counter()
-        force = self.load_tube(self.walls)
-        self.load_front_plug(self.walls)
-        return {"forces": force, **self.advance_tube(stroke / MM, t)}
+        """The FEM increment to ``stroke`` (m) under the last DEM state's filler forces
+        (set by :meth:`load_filler`)."""
+        return self.advance_tube(stroke / MM, time.perf_counter())
+
+    def load_filler(self, walls) -> np.ndarray:
+        """The filler forces of a relaxed DEM state onto the FEM, the loads of the next
+        increment: the tube wall's contacts onto its nodes, the front plug's onto the
+        front face. Returns the wall contact forces (k, 3) N."""
+        force = self.load_tube(walls)
+        self.load_front_plug(walls)
+        return force
+
+    def account_filler(self, start: float, stroke: float, u: np.ndarray):
+        """The work done on the filler over the increment from ``start`` to ``stroke`` (m): the punch
+        face's (trapezoid on its force) and the tube wall's, moved from FEM displacement
+        ``u`` (mm) to the present one, against the nodal filler forces of the last and the
+        new DEM state (orchestrator.energy)."""
+        a, tube = self.account, self.tube
+        push = self.punch_push(self.walls)
+        a["punch_face_work"] += 0.5 * (a["punch_face_force"] + push) * (stroke - start)
+        a["punch_face_force"] = push
+        a["wall_work"] -= self.case.mirror * JOULE_PER_NMM * tube.nodal_work(
+            0.5 * (tube.solid.point_forces + tube.loads), tube.solid.u.x.array - u)
+
+    def filler_energy(self, state: dict) -> tuple[float, float]:
+        """Spring energy of the filler's contacts and its kinetic energy (J, whole tube)."""
+        p, pairs, walls = self.case.particles, state["pairs"], state["walls"]
+        springs = contact_energy(np.r_[pairs.overlap, walls.overlap], np.r_[pairs.force_normal, walls.force_normal],
+                                 np.r_[pairs.force_tangential, walls.force_tangential], p.kt)
+        dem = self.dem
+        kinetic = kinetic_energy(dem.masses(), dem.velocities(), dem.radii(), dem.angular_velocities())
+        return self.case.mirror * springs, self.case.mirror * kinetic
+
+    def tube_energy(self) -> dict:
+        """The tube's account (:meth:`fem.tube.Tube.energy`) in J, whole tube."""
+        return {k: self.case.mirror * JOULE_PER_NMM * v for k, v in self.tube.energy().items()}
+
+    def energy_balance(self, state: dict) -> dict:
+        """orchestrator.energy's account since bending began (J, whole tube)."""
+        a = self.account
+        tube = {k: v - a["tube_initial"][k] for k, v in self.tube_energy().items()}
+        springs, kinetic = self.filler_energy(state)
+        return balance(tube, a["punch_face_work"], a["wall_work"], springs - a["filler_initial"], kinetic)
 
     def load_front_plug(self, walls):
         """The filler's force on the front plug onto the front face's nodes (rigid plug)."""
@@ -504,6 +587,8 @@ class ElbowScene(CoupledScene):
         die = self.whole(self.tube.die_reaction())
         foundation = self.whole(self.tube.foundation_force())
         on = walls.mesh == self.dem.wall_index("tube")
+        energy = self.energy_balance(state)
+        radius = self.case.particles.diameter / 2
         row = {"stroke": stroke, "piston_force": forming, "tube_punch_force": tube_punch,
                "filler_punch_force": filler_push, "die_reaction": die,
                "leading_plug_force": self.whole(self.tube.plug_reaction()),
@@ -518,12 +603,15 @@ class ElbowScene(CoupledScene):
                "wall_contacts": len(walls), "converged": state["converged"],
                "fem_newton_iterations": fem["newton_iterations"], "fem_cutbacks": fem["cutbacks"],
                "max_die_penetration_mm": self.tube.max_penetration(),
+               "max_overlap_ratio": float(np.r_[state["pairs"].overlap, walls.overlap, 0.0].max() / radius),
+               **{f"energy_{k}": v for k, v in energy.items()},
                "elapsed_s": time.perf_counter() - self.t0, "dem_time_s": self.dem.run_time,
                "fem_time_s": self.fem_time}
         self.say(f"  stroke {stroke * 1e3:.2f} mm, bend {row['bend_angle_deg']:.1f} deg: forming force "
                  f"{forming:.4g} N (tube {tube_punch:.4g} N + filler {row['filler_punch_force']:.4g} N), "
                  f"ovality {row['max_ovality']:.3g}, t/t0 {row['min_thickness_ratio']:.3f}–"
-                 f"{row['max_thickness_ratio']:.3f}, ratio {state['ratio']:.2e}")
+                 f"{row['max_thickness_ratio']:.3f}, ratio {state['ratio']:.2e}, energy residual "
+                 f"{100 * energy['relative_residual']:.2f} % of the punch work {energy['punch_work_J']:.4g} J")
         if self.root:
             self.history.append(row, position_mm=shape["position_mm"])
         self.last_row = row
@@ -569,6 +657,11 @@ class ElbowScene(CoupledScene):
             "none" if case.fem.filler_stiffness == 0 else
             f"{case.fem.filler_stiffness:g} N/m^3 Winkler foundation against the wall's normal motion away from "
             "the step's predicted state (fem.tube.Tube._foundation); its force is in history foundation_force")
+        out["model"]["energy_balance"] = (
+            "orchestrator.energy: punch work against the tube's elastic, penalty, plastic and die-friction "
+            "energies (FEM) and the filler's spring and kinetic energy; the filler's dissipation is the closure "
+            "of its own balance (LIGGGHTS does not tally it), so the residual is the FEM's error plus the "
+            "staggered coupling's mismatch (history energy_*)")
         out["wall_updates"] = self.follow_updates
         out["precompression"] = self.precompression
         row = self.last_row
@@ -576,7 +669,8 @@ class ElbowScene(CoupledScene):
             out.update(stroke_mm=row["stroke"] * 1e3, bend_angle_deg=row["bend_angle_deg"],
                        forming_force_N=row["piston_force"], max_ovality=row["max_ovality"],
                        thickness_ratio_range=[row["min_thickness_ratio"], row["max_thickness_ratio"]],
-                       wrinkle_mm=row["wrinkle_mm"])
+                       wrinkle_mm=row["wrinkle_mm"],
+                       energy_balance={k[7:]: row[k] for k in row if k.startswith("energy_")})
         acc = out.get("accelerator_stages") or {}
         out["accel_time_s"] = acc.get("solve_time_s", 0.0)
         out["status"] = "completed" if status == "ok" else status

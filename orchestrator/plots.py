@@ -1,6 +1,7 @@
 """Plots of run histories (PNG)."""
 from __future__ import annotations
 
+import textwrap
 from pathlib import Path
 
 import matplotlib
@@ -194,6 +195,43 @@ def plot_tradeoff(rows: list[dict], png: Path):
         ax.set(xlabel="wall time (min)", ylabel=names[key], title=f"Speed against accuracy: {key.replace('_', ' ')}")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(png, dpi=110)
+    plt.close(fig)
+
+
+EXTREME_COLUMNS = [("cutbacks", "cutbacks", "{:d}"), ("max_overlap_ratio", "overlap / R", "{:.3f}"),
+                   ("max_die_penetration_t", "die pen. / t", "{:.3f}"),
+                   ("worst_unbalanced_ratio", "worst ratio", "{:.2e}"),
+                   ("newton_per_increment", "Newton / incr.", "{:.1f}"),
+                   ("energy_residual", "energy resid.", "{:.2%}"), ("wrinkle_t", "wrinkle / t", "{:.3f}")]
+GRADE_COLOURS = {"green": "#b7e1a1", "amber": "#ffd27f", "red": "#f4a3a3", "none": "#eeeeee"}
+
+
+def plot_extremes(rows: list[dict], thresholds: dict, png: Path):
+    """One page: a row per case, its outcome and each measure coloured green / amber / red
+    by ``thresholds`` (green up to the first value, amber up to the second)."""
+    header = ["case", "outcome"] + [name for _, name, _ in EXTREME_COLUMNS]
+    cells, colours = [], []
+    for r in rows:
+        outcome = "completed" if r["completed"] else "stopped: " + str(r["cause"]).split(" (")[0].split("; ")[0]
+        outcome = textwrap.fill(textwrap.shorten(outcome, 130, placeholder=" …"), 65)
+        line, shade = [r["label"], outcome], ["#ffffff", GRADE_COLOURS["green" if r["completed"] else "red"]]
+        for key, _, fmt in EXTREME_COLUMNS:
+            value = r.get(key)
+            line.append("–" if value is None else fmt.format(value))
+            shade.append(GRADE_COLOURS[r["grades"][key]])
+        cells.append(line)
+        colours.append(shade)
+    fig, ax = plt.subplots(figsize=(17, 1.2 + 0.4 * len(rows)))
+    ax.axis("off")
+    table = ax.table(cellText=cells, cellColours=colours, colLabels=header, cellLoc="center", bbox=[0, 0, 1, 1],
+                     colWidths=[0.12, 0.34] + [0.077] * len(EXTREME_COLUMNS))
+    table.auto_set_font_size(False)
+    table.set_fontsize(8)
+    legend = "; ".join(f"{name}: green ≤ {thresholds[key][0]:g}, amber ≤ {thresholds[key][1]:g}"
+                       for key, name, _ in EXTREME_COLUMNS)
+    ax.set_title("The coupled elbow at the edges of the process window (red above amber)\n" + legend, fontsize=8)
     fig.tight_layout()
     fig.savefig(png, dpi=110)
     plt.close(fig)

@@ -93,7 +93,7 @@ def test_failed_substep_is_undone_halved_and_completed(monkeypatch):
     from fem.solid import Solid
 
     def tube():
-        t = Tube(TubeSetup(Blank(15.0, 0.3, 10.0, around=16, along=2), ELASTIC, "linear_elastic"))
+        t = Tube(TubeSetup(Blank(15.0, 0.3, 10.0, around=16, along=2), ELASTIC, "linear_elastic", first_step=1.0))
         t.solid.fix(0, where=lambda x: np.isclose(x[0], 10.0))
         return t
     direct = tube()
