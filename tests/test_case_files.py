@@ -113,6 +113,15 @@ def test_run_refuses_an_output_folder_it_cannot_write(tmp_path):
     assert r.returncode == 2 and "--out" in r.stderr and "Traceback" not in r.stderr
 
 
+@pytest.mark.parametrize("name, wildcard", [("kn*100", "*"), ("run%2", "%")])
+def test_run_refuses_an_output_folder_liggghts_would_rename(name, wildcard, tmp_path):
+    """LIGGGHTS replaces * and % in restart file names (the step, the rank): a checkpoint
+    of runs/kn*100 went to runs/kn84350100."""
+    r = cli("run", write_case(tmp_path / "ok.toml", BASE), "--out", tmp_path / name)
+    assert r.returncode == 2 and "--out" in r.stderr and repr(wildcard) in r.stderr
+    assert not (tmp_path / name).exists()
+
+
 def test_not_toml_and_missing_file(tmp_path):
     (tmp_path / "x.toml").write_text("scene = [unclosed\n")
     r = cli("validate", tmp_path / "x.toml")
