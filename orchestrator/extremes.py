@@ -168,10 +168,11 @@ def run_case(folder: Path, text: str, time_limit: float, say=print) -> dict:
 def run_all(out: Path, only: list[str] | None = None, time_limit: float = TIME_LIMIT, say=print) -> list[dict]:
     """Every case (or those labelled ``only``), one after another; the table's rows."""
     base = with_settings(tomllib.loads(BASE.read_text()), FIXED)
-    plan = [(label, settings) for label, settings in cases(base) if not only or label in only]
-    unknown = sorted(set(only or []) - {label for label, _ in cases(base)})
+    every = cases(base)
+    plan = [(label, settings) for label, settings in every if not only or label in only]
+    unknown = sorted(set(only or []) - {label for label, _ in every})
     if unknown:
-        raise CaseError([f"extremes: no case {u!r} (cases: {', '.join(label for label, _ in cases(base))})"
+        raise CaseError([f"extremes: no case {u!r} (cases: {', '.join(label for label, _ in every)})"
                          for u in unknown])
     rows = []
     for k, (label, settings) in enumerate(plan, 1):
@@ -180,10 +181,7 @@ def run_all(out: Path, only: list[str] | None = None, time_limit: float = TIME_L
         folder = out / folder_name(label)
         say(f"[{k}/{len(plan)}] {label}: {', '.join(f'{n} = {v}' for n, v in settings.items()) or 'the base'}")
         result = run_case(folder, text, time_limit, say)
-        try:
-            values = measures(folder, data)
-        except CaseError:
-            values = dict.fromkeys(THRESHOLDS)
+        values = measures(folder, data)
         completed = result["exit_code"] == 0 and values.get("status") == "completed"
         row = {"label": label, "settings": settings, "run": str(folder), "completed": completed,
                "cause": None if completed else result["cause"], "elapsed_s": result["elapsed_s"], **values}
