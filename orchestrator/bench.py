@@ -2,7 +2,8 @@
 
 For each size N a ``compress`` packing (cases/compress.toml, tube lengthened to hold N
 balls) is prepared once by LIGGGHTS alone: fill, settle, the piston moved on at 0.5 m/s
-until it carries PRE_FORCE while moving, a settle, then pushed on (by steps doubling
+(2 m/s while it carries under 1 % of PRE_FORCE) until it carries PRE_FORCE while
+moving, a settle, then pushed on (by steps doubling
 from PRE_STEP up to COMPACT_STEP while it touches no ball, then towards 1.2 PRE_FORCE
 on the measured column stiffness, PRE_STEP … 20 PRE_STEP, back out if it passes
 2 PRE_FORCE) until it carries PRE_FORCE to 2 PRE_FORCE at rest, then relaxed to PRE_RATIO.
@@ -27,6 +28,7 @@ from __future__ import annotations
 
 import argparse
 import copy
+import json
 import math
 import resource
 import time
@@ -47,6 +49,7 @@ PRE_FORCE = 200.0         # N, piston force of the prepared state
 PRE_STEP = 0.05e-3        # m, piston steps while preparing
 COMPACT_STEP = 2e-3       # m, piston steps while it touches no ball yet
 RAMP_STEP = 0.1e-3        # m, piston travel between force readings while it moves on
+APPROACH = 4.0            # speed factor while the piston carries under 1 % of PRE_FORCE
 PRE_RATIO, PRE_TIME = 1e-6, 600.0   # the prepared state's ratio at rest, and the time allowed for it (s)
 INCREMENT = 0.5           # piston increment, fraction of the mean pair overlap
 TOLERANCES = (1e-2, 1e-3, 1e-4)
@@ -90,13 +93,17 @@ def prepare(n: int, out: Path, say, friction: float | None = None) -> dict:
     # read every RAMP_STEP, until it carries PRE_FORCE while moving (a tall column is still
     # compacting under gravity; settling after each step took over an hour at 40k and had
     # reached 20 N), then settles; then on in steps until it carries PRE_FORCE at rest.
+    # Until it carries 1 % of PRE_FORCE it moves APPROACH times faster, by APPROACH RAMP_STEPs
+    # (the 40k column's top falls for 7 mm and then compacts for 9 mm below 2 N).
     top = scene.dem.positions()[:, 0].max() + scene.case.particles.diameter / 2
     at = scene.case.tube.straight_length
     scene.move_piston(at - top)
     at, force = top, 0.0
+    speed = scene.case.load.piston_speed
     while force < PRE_FORCE:
-        scene.move_piston(RAMP_STEP)
-        at -= RAMP_STEP
+        factor = APPROACH if force < 0.01 * PRE_FORCE else 1.0
+        scene.move_piston(factor * RAMP_STEP, factor * speed)
+        at -= factor * RAMP_STEP
         force = scene.dem.wall_force("piston", scene.measure()["walls"])[0]
         say(f"prepare N = {n}: piston at {at * 1e3:.3f} mm, force {force:.4g} N (moving)")
     force = scene.dem.wall_force("piston", scene.settle("prepare", min_time=scene.case.load.relax_time)["walls"])[0]
@@ -206,9 +213,9 @@ class Run:
 
 def force_error(a: dict, ref: dict) -> tuple[float, float]:
     """(relative L2 error of pair normal forces over the union of contacts, relative piston force error)."""
-    def table(s):
+    def by_pair(s):
         return {tuple(k): f for k, f in zip(s["keys"].tolist(), s["fn"])}
-    ta, tr = table(a), table(ref)
+    ta, tr = by_pair(a), by_pair(ref)
     keys = set(ta) | set(tr)
     da = np.array([ta.get(k, 0.0) for k in keys])
     dr = np.array([tr.get(k, 0.0) for k in keys])
@@ -242,7 +249,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python3 -m orchestrator.bench", description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[2000, 10000, 40000])
     ap.add_argument("--budget", type=float, default=120.0, help="wall-time limit per method and size (s)")
-    ap.add_argument("--sweep-budget", type=float, default=60.0, help="limit per sweep setting (s)")
+    ap.add_argument("--sweep-budget", type=float, default=30.0, help="limit per sweep setting (s)")
     ap.add_argument("--frictional-sizes", type=int, nargs="*", default=None,
                     help="sizes with a frictional packing too (default: the two smallest of --sizes)")
     ap.add_argument("--methods", nargs="+", default=None,
@@ -251,8 +258,13 @@ def main(argv=None) -> int:
                     help="address-space cap of this process (GB): a factorisation beyond it fails with MUMPS' "
                          "out-of-memory code, reported in the stage, instead of the kernel killing the run")
     ap.add_argument("--out", type=Path, default=OUT)
+    ap.add_argument("--table", action="store_true",
+                    help="only print the table of OUT/results.json (as the run writes it to OUT/table.md)")
     a = ap.parse_args(argv)
     out = a.out
+    if a.table:
+        print(table(json.loads((out / "results.json").read_text())), end="")
+        return 0
     cap = int(a.memory_limit * 1e9)
     resource.setrlimit(resource.RLIMIT_AS, (cap, cap))
     out.mkdir(parents=True, exist_ok=True)
@@ -302,7 +314,9 @@ def main(argv=None) -> int:
             write_json(out / "results.json", results)
     from orchestrator.plots import plot_bench
     plot_bench(results, out)
-    say(f"wrote {out / 'results.json'} and plots")
+    (out / "table.md").write_text(table(results))
+    say(table(results))
+    say(f"wrote {out / 'results.json'}, {out / 'table.md'} and plots")
     return 0
 
 
@@ -331,6 +345,36 @@ def record(results: dict, family: str, n: int, runs: list[Run], budget: float):
                 "speedup_vs_baseline": (base_t / snap["time_s"]) if snap and base_t and snap["time_s"] > 0 else None,
                 "force_error": err[0], "piston_force_error": err[1], "budget_s": budget,
                 "final_ratio": run.final["ratio"]})
+
+
+def table(results: dict) -> str:
+    """The results as a Markdown table: per packing and method, the time to each
+    tolerance (or "not in B s"), its speedup against the baseline, the force error there,
+    the final ratio; then the accelerator's profile."""
+    tols = sorted({r["tolerance"] for r in results["runs"]}, reverse=True)
+    head = ["packing", "method", *(f"time to {t:g}" for t in tols), "speedup " + " / ".join(f"{t:g}" for t in tols),
+            "force error " + " / ".join(f"{t:g}" for t in tols), "final ratio"]
+    rows = {}
+    for r in results["runs"]:
+        rows.setdefault((r["family"], r["n_particles"], r["method"]), {})[r["tolerance"]] = r
+
+    def cell(value, form):
+        return "–" if value is None else format(value, form)
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for (family, n, method), by in rows.items():
+        first = next(iter(by.values()))
+        times = [f"{by[t]['time_s']:.3g} s" if by[t]["reached"] else f"not in {by[t]['budget_s']:g} s" for t in tols]
+        lines.append("| " + " | ".join([f"{family} {n}", method, *times,
+                                         " / ".join(cell(by[t]["speedup_vs_baseline"], ".3g") for t in tols),
+                                         " / ".join(cell(by[t]["force_error"], ".2g") for t in tols),
+                                         f"{first['final_ratio']:.2e}"]) + " |")
+    keys = ["solves", "reverted", "newton_iterations", "solve_s", "factorisation_s", "pull_s", "push_verify_s",
+            "dynamics_s", "dynamics_steps", "factorisation_memory_mb"]
+    lines += ["", "| packing | method | " + " | ".join(keys) + " |", "|" + "---|" * (len(keys) + 2)]
+    for p in results["profiles"]:
+        lines.append(f"| {p['family']} {p['n_particles']} | {p['method']} | "
+                     + " | ".join(cell(p[k], ".4g") for k in keys) + " |")
+    return "\n".join(lines) + "\n"
 
 
 def profile(n: int, method: str, stages: list[dict]) -> dict:

@@ -39,6 +39,7 @@ from orchestrator.scenes import DemScene, Divergence, SceneError, model_block
 
 PA_PER_MPA = 1e6
 PRECOMPRESS_STEPS = 20
+ASYMMETRY = 0.5         # x wall thickness: a full model's wall further from its mirror image breaks the bend-plane symmetry
 
 
 class CoupledScene(DemScene):
@@ -333,6 +334,12 @@ class ElbowScene(CoupledScene):
         first = self.ring_points(self.tube.wall.points())[0]
         return np.arctan2(first[:, 2], first[:, 1])
 
+    @cached_property
+    def mirror(self) -> np.ndarray:
+        """Index of each position's mirror partner in the bend plane (angle −a for a)."""
+        a = self.ring_angle
+        return np.abs(np.angle(np.exp(1j * (a[:, None] + a[None, :])))).argmin(axis=1)
+
     def frames(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Section centres (m) and frames of the wall nodes ``points`` (mm)."""
         c, R = section_frames(self.ring_points(points), self.ring_angle)
@@ -554,7 +561,10 @@ class ElbowScene(CoupledScene):
         (so the polygonal mesh reads 0 when round); the wall thickness ratio t / t0 (min,
         max); the inner-arc line's distance from the die centreline (mm; r_i when the
         wall is undisturbed). Wrinkling indicator: the largest second difference of that
-        distance over the rings in the bend (mm)."""
+        distance over the rings in the bend (mm). Asymmetry: the largest distance of a node
+        from its mirror partner's image in the bend plane z = 0 (mm; 0 in a half model,
+        whose rings are mirrored: a full model that breaks that symmetry is one a half model
+        cannot follow)."""
         points, reference = self.wall_points(), self.tube.wall.points()
         rings = self.ring_points(points)
         half = len(self.ring_angle) // 2
@@ -571,7 +581,9 @@ class ElbowScene(CoupledScene):
         return {"position_mm": reference[self.rings[:, 0], 0],
                 "ovality": relative.max(axis=1) - relative.min(axis=1),
                 "thickness_min": t_min, "thickness_max": t_max, "inner_arc_distance_mm": distance,
-                "wrinkle_mm": float(second[in_bend].max()) if in_bend.any() else 0.0}
+                "wrinkle_mm": float(second[in_bend].max()) if in_bend.any() else 0.0,
+                "asymmetry_mm": float(np.linalg.norm(rings - rings[:, self.mirror] * [1.0, 1.0, -1.0],
+                                                     axis=2).max())}
 
     def bend_angle(self) -> float:
         """Rotation of the front ring's tangent from the entry axis (deg)."""
@@ -597,7 +609,7 @@ class ElbowScene(CoupledScene):
                "bend_angle_deg": self.bend_angle(), "max_ovality": shape["ovality"].max(),
                "min_thickness_ratio": shape["thickness_min"].min(),
                "max_thickness_ratio": shape["thickness_max"].max(), "wrinkle_mm": shape["wrinkle_mm"],
-               "ovality": shape["ovality"], "thickness_min": shape["thickness_min"],
+               "asymmetry_mm": shape["asymmetry_mm"], "ovality": shape["ovality"], "thickness_min": shape["thickness_min"],
                "thickness_max": shape["thickness_max"], "inner_arc_distance_mm": shape["inner_arc_distance_mm"],
                "unbalanced_ratio": state["ratio"], "pair_contacts": len(state["pairs"]),
                "wall_contacts": len(walls), "converged": state["converged"],
@@ -607,6 +619,8 @@ class ElbowScene(CoupledScene):
                **{f"energy_{k}": v for k, v in energy.items()},
                "elapsed_s": time.perf_counter() - self.t0, "dem_time_s": self.dem.run_time,
                "fem_time_s": self.fem_time}
+        if self.left_bend_plane(row):
+            self.say(f"  warning: {self.symmetry_check(row)}")
         self.say(f"  stroke {stroke * 1e3:.2f} mm, bend {row['bend_angle_deg']:.1f} deg: forming force "
                  f"{forming:.4g} N (tube {tube_punch:.4g} N + filler {row['filler_punch_force']:.4g} N), "
                  f"ovality {row['max_ovality']:.3g}, t/t0 {row['min_thickness_ratio']:.3f}–"
@@ -619,6 +633,20 @@ class ElbowScene(CoupledScene):
         if k % (self.case.output.snapshot_every or load.increments) == 0 or stroke >= load.stroke:
             self.write_particles(k, state)
         return row
+
+    def left_bend_plane(self, row: dict) -> bool:
+        return row["asymmetry_mm"] > ASYMMETRY * self.tube.setup.blank.thickness
+
+    def symmetry_check(self, row: dict) -> str:
+        """What the increment's shape says of the bend-plane symmetry a half model assumes."""
+        if self.case.half:
+            return "half model: symmetric by construction (not measured)"
+        at = (f"the wall up to {row['asymmetry_mm']:.3g} mm from its mirror image in the bend plane at stroke "
+              f"{row['stroke'] * 1e3:.3g} mm")
+        limit = f"{ASYMMETRY:g} x the wall thickness"
+        if self.left_bend_plane(row):
+            return f"broken: {at}, above {limit}; a half model cannot show this deformation"
+        return f"held: {at}, within {limit}"
 
     def write_particles(self, k: int, state: dict):
         """Balls and the pair contact-force network as VTK (ParaView)."""
@@ -666,6 +694,7 @@ class ElbowScene(CoupledScene):
         out["precompression"] = self.precompression
         row = self.last_row
         if row is not None:
+            out["model"]["symmetry_check"] = self.symmetry_check(row)
             out.update(stroke_mm=row["stroke"] * 1e3, bend_angle_deg=row["bend_angle_deg"],
                        forming_force_N=row["piston_force"], max_ovality=row["max_ovality"],
                        thickness_ratio_range=[row["min_thickness_ratio"], row["max_thickness_ratio"]],

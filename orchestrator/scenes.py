@@ -457,9 +457,10 @@ class DemScene:
         self.record(stroke, state)
         return state
 
-    def move_piston(self, distance: float):
-        """Move the piston ``distance`` (m) down the tube at load.piston_speed."""
+    def move_piston(self, distance: float, speed: float | None = None):
+        """Move the piston ``distance`` (m) down the tube at ``speed`` (m/s; default load.piston_speed)."""
         case, lmp = self.case, self.dem.lmp
+        speed = case.load.piston_speed if speed is None else speed
         if not self.piston_fix:
             # One move/mesh fix for the whole stroke, its velocity a variable: set to the
             # piston speed while moving and to 0 while relaxing (a removed move/mesh fix
@@ -467,7 +468,7 @@ class DemScene:
             lmp.commands("variable piston_vx equal 0\nvariable zero equal 0\n"
                          "fix piston all move/mesh mesh wall_piston linear/variable v_piston_vx v_zero v_zero")
             self.piston_fix = True
-        moves = max(1, round(abs(distance) / (case.load.piston_speed * case.timestep)))
+        moves = max(1, round(abs(distance) / (speed * case.timestep)))
         lmp.command(f"variable piston_vx equal {-distance / (moves * case.timestep)!r}")
         self.dem.run(moves)
         lmp.command("variable piston_vx equal 0")

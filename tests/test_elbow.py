@@ -78,6 +78,8 @@ def test_the_half_model_gives_the_full_models_forming_force(elbows):
     # ovality is one ring's: 0.65 % full against 1.04 % half, where the half model's
     # second increment needed an FEM cutback, with forming forces 0.2 % apart.
     assert half[1]["max_ovality"] == pytest.approx(full[1]["max_ovality"], abs=0.005)
+    assert full[1]["model"]["symmetry_check"].startswith("held: "), full[1]["model"]["symmetry_check"]
+    assert half[1]["model"]["symmetry_check"].startswith("half model: symmetric by construction")
     np.testing.assert_allclose(half[5], full[5], rtol=0.02)
     assert half[1]["bend_angle_deg"] == pytest.approx(full[1]["bend_angle_deg"], rel=0.01)
     assert half[4][:, 2].min() > 0          # every ball behind the symmetry plane
@@ -109,6 +111,30 @@ def test_the_tube_is_in_equilibrium_with_its_loads(elbow):
                       tube.solid.point_forces.reshape(-1, 3)[:, 0].sum(), tube.foundation_force()[0]])
     assert np.abs(terms).max() > 10
     assert abs(terms.sum()) < 1e-4 * np.abs(terms).max(), terms
+
+
+def test_the_symmetry_check_sees_a_wall_moved_off_the_bend_plane(elbow):
+    """The full model's asymmetry (a node against its mirror partner's image in z = 0):
+    the wall shifted by t along z reads 2 t more, within what it read before (0.19 t
+    measured: the random filler's dents), and the check calls the symmetry broken."""
+    from orchestrator.coupling import ASYMMETRY
+
+    scene, *_ = elbow
+    t = scene.tube.setup.blank.thickness
+    u = scene.tube.solid.u.x.array
+    reference = scene.ring_points(scene.tube.wall.points())
+    assert np.abs(reference - reference[:, scene.mirror] * [1.0, 1.0, -1.0]).max() < 1e-6 * t   # gmsh: 5e-8 mm
+    before = scene.shape()["asymmetry_mm"]
+    assert 0 < before < ASYMMETRY * t
+    u.reshape(-1, 3)[:, 2] += t
+    try:
+        after = scene.shape()["asymmetry_mm"]
+    finally:
+        u.reshape(-1, 3)[:, 2] -= t
+    assert abs(after - 2 * t) <= before
+    row = {**scene.last_row, "asymmetry_mm": after}
+    assert scene.symmetry_check(row).startswith("broken: ")
+    assert "a half model cannot show this deformation" in scene.symmetry_check(row)
 
 
 def test_the_front_plug_load_keeps_force_and_moment(elbow):
