@@ -59,16 +59,21 @@ def plot_bench(results: dict, out: Path):
     for family, style in (("frictionless", "-"), ("frictional", "--")):
         for method in colours:
             for tol, marker in zip(tolerances, "s^o"):
+                # Log axes: a tolerance met at the start (time 0) and the reference's own
+                # error (0) are left out, not drawn at an arbitrary floor.
                 rows = [r for r in results["runs"] if r["method"] == method and r["tolerance"] == tol
-                        and r["reached"] and r["family"] == family]
+                        and r["reached"] and r["family"] == family and r["time_s"] > 0]
                 if rows:
-                    a.loglog([r["n_particles"] for r in rows], [max(r["time_s"], 1e-3) for r in rows],
+                    a.loglog([r["n_particles"] for r in rows], [r["time_s"] for r in rows],
                              marker + style, color=colours[method], label=f"{family} {method} to {tol:g}")
-                    b.loglog([max(r["time_s"], 1e-3) for r in rows], [max(r["force_error"], 1e-16) for r in rows],
+                rows = [r for r in rows if r["force_error"] and r["force_error"] > 0]
+                if rows:
+                    b.loglog([r["time_s"] for r in rows], [r["force_error"] for r in rows],
                              marker, color=colours[method], mfc="none" if family == "frictional" else None,
                              label=f"{family} {method} at {tol:g}")
-    a.set(xlabel="particles N", ylabel="wall time to tolerance (s)", title="Scaling")
-    b.set(xlabel="wall time (s)", ylabel="contact force error vs reference", title="Speed against accuracy")
+    a.set(xlabel="particles N", ylabel="wall time to tolerance (s)", title="Scaling (a tolerance met at the start not drawn)")
+    b.set(xlabel="wall time (s)", ylabel="contact force error vs reference",
+          title="Speed against accuracy (the reference itself omitted)")
     for ax in (a, b):
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=7)
