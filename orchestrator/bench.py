@@ -314,8 +314,9 @@ def main(argv=None) -> int:
             write_json(out / "results.json", results)
     from orchestrator.plots import plot_bench
     plot_bench(results, out)
-    (out / "table.md").write_text(table(results))
-    say(table(results))
+    text = table(results)
+    (out / "table.md").write_text(text)
+    say(text)
     say(f"wrote {out / 'results.json'}, {out / 'table.md'} and plots")
     return 0
 

@@ -39,7 +39,7 @@ from orchestrator.scenes import DemScene, Divergence, SceneError, model_block
 
 PA_PER_MPA = 1e6
 PRECOMPRESS_STEPS = 20
-ASYMMETRY = 0.5         # x wall thickness: a full model's wall further from its mirror image breaks the bend-plane symmetry
+ASYMMETRY = 0.5         # x wall thickness: a full model's wall further from its mirror image broke the symmetry
 
 
 class CoupledScene(DemScene):
@@ -609,8 +609,9 @@ class ElbowScene(CoupledScene):
                "bend_angle_deg": self.bend_angle(), "max_ovality": shape["ovality"].max(),
                "min_thickness_ratio": shape["thickness_min"].min(),
                "max_thickness_ratio": shape["thickness_max"].max(), "wrinkle_mm": shape["wrinkle_mm"],
-               "asymmetry_mm": shape["asymmetry_mm"], "ovality": shape["ovality"], "thickness_min": shape["thickness_min"],
-               "thickness_max": shape["thickness_max"], "inner_arc_distance_mm": shape["inner_arc_distance_mm"],
+               "asymmetry_mm": shape["asymmetry_mm"], "ovality": shape["ovality"],
+               "thickness_min": shape["thickness_min"], "thickness_max": shape["thickness_max"],
+               "inner_arc_distance_mm": shape["inner_arc_distance_mm"],
                "unbalanced_ratio": state["ratio"], "pair_contacts": len(state["pairs"]),
                "wall_contacts": len(walls), "converged": state["converged"],
                "fem_newton_iterations": fem["newton_iterations"], "fem_cutbacks": fem["cutbacks"],
@@ -619,7 +620,7 @@ class ElbowScene(CoupledScene):
                **{f"energy_{k}": v for k, v in energy.items()},
                "elapsed_s": time.perf_counter() - self.t0, "dem_time_s": self.dem.run_time,
                "fem_time_s": self.fem_time}
-        if self.left_bend_plane(row):
+        if self.symmetry_broken(row):
             self.say(f"  warning: {self.symmetry_check(row)}")
         self.say(f"  stroke {stroke * 1e3:.2f} mm, bend {row['bend_angle_deg']:.1f} deg: forming force "
                  f"{forming:.4g} N (tube {tube_punch:.4g} N + filler {row['filler_punch_force']:.4g} N), "
@@ -634,7 +635,8 @@ class ElbowScene(CoupledScene):
             self.write_particles(k, state)
         return row
 
-    def left_bend_plane(self, row: dict) -> bool:
+    def symmetry_broken(self, row: dict) -> bool:
+        """Whether the increment's wall is further than ASYMMETRY t from its mirror image."""
         return row["asymmetry_mm"] > ASYMMETRY * self.tube.setup.blank.thickness
 
     def symmetry_check(self, row: dict) -> str:
@@ -644,7 +646,7 @@ class ElbowScene(CoupledScene):
         at = (f"the wall up to {row['asymmetry_mm']:.3g} mm from its mirror image in the bend plane at stroke "
               f"{row['stroke'] * 1e3:.3g} mm")
         limit = f"{ASYMMETRY:g} x the wall thickness"
-        if self.left_bend_plane(row):
+        if self.symmetry_broken(row):
             return f"broken: {at}, above {limit}; a half model cannot show this deformation"
         return f"held: {at}, within {limit}"
 

@@ -66,12 +66,13 @@ def plot_bench(results: dict, out: Path):
                 if rows:
                     a.loglog([r["n_particles"] for r in rows], [r["time_s"] for r in rows],
                              marker + style, color=colours[method], label=f"{family} {method} to {tol:g}")
-                rows = [r for r in rows if r["force_error"] and r["force_error"] > 0]
+                rows = [r for r in rows if (r["force_error"] or 0) > 0]
                 if rows:
                     b.loglog([r["time_s"] for r in rows], [r["force_error"] for r in rows],
                              marker, color=colours[method], mfc="none" if family == "frictional" else None,
                              label=f"{family} {method} at {tol:g}")
-    a.set(xlabel="particles N", ylabel="wall time to tolerance (s)", title="Scaling (a tolerance met at the start not drawn)")
+    a.set(xlabel="particles N", ylabel="wall time to tolerance (s)",
+          title="Scaling (a tolerance met at the start not drawn)")
     b.set(xlabel="wall time (s)", ylabel="contact force error vs reference",
           title="Speed against accuracy (the reference itself omitted)")
     for ax in (a, b):
