@@ -245,6 +245,9 @@ class Limits(Section):
                                                            "fraction of the wall thickness")
     energy_residual: float = Field(0.05, gt=0, le=1, description="largest |energy-balance residual|, fraction of the "
                                                                  "punch work (orchestrator.energy)")
+    warn_only: list[Literal["die_penetration", "wrinkle", "energy_residual"]] = Field(
+        [], description="limits that give a warning on each increment past them (and the first passage in "
+                        "summary limits_passed) instead of stopping the run")
 
 
 class Case(BaseModel):

@@ -42,6 +42,24 @@ PRECOMPRESS_STEPS = 20
 ASYMMETRY = 0.5         # x wall thickness: a full model's wall further from its mirror image broke the symmetry
 
 
+def passed_limits(limits, thickness_mm: float, row: dict) -> list[tuple[str, str]]:
+    """The case's [limits] (orchestrator.case.Limits) that an elbow history row passes:
+    (name, cause) pairs, the wall thickness in mm."""
+    at = f"at stroke {row['stroke'] * 1e3:.3g} mm"
+    energy = row["energy_relative_residual"]
+    checks = [
+        ("wrinkle", row["wrinkle_mm"] > limits.wrinkle * thickness_mm,
+         f"wrinkling onset {at}: wrinkle indicator {row['wrinkle_mm']:.3g} mm > limits.wrinkle "
+         f"{limits.wrinkle:g} x t"),
+        ("die_penetration", row["max_die_penetration_mm"] > limits.die_penetration * thickness_mm,
+         f"die penetration above tolerance {at}: {row['max_die_penetration_mm']:.3g} mm > "
+         f"limits.die_penetration {limits.die_penetration:g} x t"),
+        ("energy_residual", not abs(energy) <= limits.energy_residual,
+         f"energy balance residual above bound {at}: {100 * energy:.3g} % of the punch work > "
+         f"limits.energy_residual {100 * limits.energy_residual:g} %")]
+    return [(name, cause) for name, passed, cause in checks if passed]
+
+
 class CoupledScene(DemScene):
     """The dolfinx tube beside LIGGGHTS' filler: what the bulge and elbow scenes share."""
 
@@ -294,6 +312,7 @@ class ElbowScene(CoupledScene):
     follow_updates = 0    # wall updates so far
     precompression = None
     account = None        # the filler's side of orchestrator.energy's account (J, N)
+    limits_passed: dict = {}   # limits.warn_only: name → the cause at its first passage (replaced, never mutated)
 
     def open(self, piston_at: float | None = None, point=None):
         tube, die = self.case.tube, self.case.die
@@ -385,7 +404,7 @@ class ElbowScene(CoupledScene):
         and the filler forces the next FEM increment is loaded with."""
         values, arrays = super().checkpoint_state()
         values.update(plug_offset=self.plug_offset, follow_updates=self.follow_updates,
-                      precompression=self.precompression, account=self.account)
+                      precompression=self.precompression, account=self.account, limits_passed=self.limits_passed)
         arrays.update({f"walls.{f.name}": getattr(self.walls, f.name) for f in fields(WallContacts)})
         return values, arrays
 
@@ -393,6 +412,7 @@ class ElbowScene(CoupledScene):
         super().restore_state(values, arrays)
         self.plug_offset, self.follow_updates = values["plug_offset"], values["follow_updates"]
         self.precompression, self.account = values["precompression"], values["account"]
+        self.limits_passed = values["limits_passed"]
         self.walls = WallContacts(**{f.name: arrays[f"walls.{f.name}"] for f in fields(WallContacts)})
 
     def precompress(self):
@@ -464,22 +484,14 @@ class ElbowScene(CoupledScene):
 
     def check_limits(self, row: dict):
         """Stop the run (a SceneError naming the cause) where the increment just recorded
-        passed one of the case's [limits]: no smaller increment undoes those."""
-        limits, t = self.case.limits, self.case.tube.wall_thickness / MM
-        at = f"at stroke {row['stroke'] * 1e3:.3g} mm"
-        energy = row["energy_relative_residual"]
-        for passed, cause in [
-                (row["wrinkle_mm"] > limits.wrinkle * t,
-                 f"wrinkling onset {at}: wrinkle indicator {row['wrinkle_mm']:.3g} mm > limits.wrinkle "
-                 f"{limits.wrinkle:g} x t"),
-                (row["max_die_penetration_mm"] > limits.die_penetration * t,
-                 f"die penetration above tolerance {at}: {row['max_die_penetration_mm']:.3g} mm > "
-                 f"limits.die_penetration {limits.die_penetration:g} x t"),
-                (not abs(energy) <= limits.energy_residual,
-                 f"energy balance residual above bound {at}: {100 * energy:.3g} % of the punch work > "
-                 f"limits.energy_residual {100 * limits.energy_residual:g} %")]:
-            if passed:
+        passed one of the case's [limits]: no smaller increment undoes those. A limit in
+        limits.warn_only gives a warning instead; its first passage goes to the summary."""
+        limits = self.case.limits
+        for name, cause in passed_limits(limits, self.case.tube.wall_thickness / MM, row):
+            if name not in limits.warn_only:
                 raise SceneError(cause)
+            self.say(f"  warning: {cause} (limits.warn_only: the run goes on)")
+            self.limits_passed = {name: cause, **self.limits_passed}
 
     def solve_tube(self, stroke: float) -> dict:
         """The FEM increment to ``stroke`` (m) under the last DEM state's filler forces
@@ -694,6 +706,12 @@ class ElbowScene(CoupledScene):
             "staggered coupling's mismatch (history energy_*)")
         out["wall_updates"] = self.follow_updates
         out["precompression"] = self.precompression
+        out["model"]["limits"] = (
+            f"die_penetration {case.limits.die_penetration:g} t, wrinkle {case.limits.wrinkle:g} t, energy_residual "
+            f"{case.limits.energy_residual:g} of the punch work: "
+            + (f"{', '.join(case.limits.warn_only)} warn only, the others stop the run" if case.limits.warn_only
+               else "each stops the run"))
+        out["limits_passed"] = self.limits_passed
         row = self.last_row
         if row is not None:
             out["model"]["symmetry_check"] = self.symmetry_check(row)

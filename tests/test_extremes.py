@@ -11,7 +11,10 @@ from pathlib import Path
 import pytest
 
 from orchestrator import extremes
-from orchestrator.case import Limits
+from orchestrator.case import Limits, load_case
+from orchestrator.coupling import ElbowScene, passed_limits
+from orchestrator.scenes import SceneError
+from tests.conftest import ROOT
 
 SUBSET = ["default", "kn=2e4", "kn=2e7,fixed-timestep"]
 
@@ -55,3 +58,32 @@ def test_results_json_and_the_table_are_written(table):
     assert [c["label"] for c in results["cases"]] == SUBSET
     assert set(results["thresholds"]) == set(extremes.THRESHOLDS)
     assert (out / "extremes.png").stat().st_size > 10_000
+
+
+def limit_row(**values) -> dict:
+    """An elbow history row within every default limit at 29.5 mm of stroke, but ``values``."""
+    return {"stroke": 0.0295, "wrinkle_mm": 0.0, "max_die_penetration_mm": 0.0, "energy_relative_residual": 0.01,
+            **values}
+
+
+def test_each_limit_names_its_cause_and_a_warn_only_limit_lets_the_run_go_on():
+    """passed_limits names every bound a row passes (a NaN residual passes its bound);
+    cases/elbow.toml warns of wrinkling and keeps the first passage, and still stops on
+    the die penetration."""
+    t = 0.3
+    assert passed_limits(Limits(), t, limit_row()) == []
+    every = limit_row(wrinkle_mm=0.1, max_die_penetration_mm=0.031, energy_relative_residual=float("nan"))
+    assert [name for name, _ in passed_limits(Limits(), t, every)] == ["wrinkle", "die_penetration", "energy_residual"]
+    [(_, onset)] = passed_limits(Limits(), t, limit_row(wrinkle_mm=0.1))
+    assert onset == "wrinkling onset at stroke 29.5 mm: wrinkle indicator 0.1 mm > limits.wrinkle 0.25 x t"
+
+    scene = ElbowScene.__new__(ElbowScene)      # check_limits reads the case and says, nothing else
+    scene.case = load_case(ROOT / "cases" / "elbow.toml")
+    said = []
+    scene.say = said.append
+    scene.check_limits(limit_row(wrinkle_mm=0.1))
+    scene.check_limits(limit_row(stroke=0.0314, wrinkle_mm=0.2))
+    assert scene.limits_passed == {"wrinkle": onset}
+    assert len(said) == 2 and said[1].startswith("  warning: wrinkling onset at stroke 31.4 mm")
+    with pytest.raises(SceneError, match="die penetration above tolerance at stroke 29.5 mm"):
+        scene.check_limits(limit_row(max_die_penetration_mm=0.031))
