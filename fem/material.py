@@ -114,6 +114,14 @@ def _dev(a):
     return a - np.trace(a, axis1=1, axis2=2)[:, None, None] / 3 * np.eye(3)
 
 
+def _det_inv(F):
+    """det F (k,) and F⁻¹ (k, 3, 3) of 3×3 matrices by cofactors (real or complex; the
+    rows' cross products are the columns of the adjugate)."""
+    adjugate_t = np.cross(F[:, [1, 2, 0]], F[:, [2, 0, 1]])
+    J = np.einsum("kj,kj->k", F[:, 0], adjugate_t[:, 0])
+    return J, np.swapaxes(adjugate_t, 1, 2) / J[:, None, None]
+
+
 def _norm(a):
     """Frobenius norm, complex-analytic (no conjugate)."""
     return np.sqrt(np.einsum("kij,kij->k", a, a))
@@ -158,7 +166,7 @@ def update(steel: Steel, model: str, F: np.ndarray, state: State) -> tuple[np.nd
             s_trial = s_trial - 2 * mu * dg[:, None, None] * n
         sigma = K * tr[:, None, None] * eye + s_trial
         return sigma, State(plastic_strain, eps_p)
-    J = np.linalg.det(F)
+    J, Finv = _det_inv(F)
     Fbar = F * (J ** (-1 / 3))[:, None, None]
     be = Fbar @ state.plastic @ np.swapaxes(Fbar, 1, 2)
     Ie = np.trace(be, axis1=1, axis2=2) / 3
@@ -173,7 +181,6 @@ def update(steel: Steel, model: str, F: np.ndarray, state: State) -> tuple[np.nd
         eps_p = state.eps_p + np.sqrt(2 / 3) * dg
         be = s / mu + Ie[:, None, None] * eye
     tau = (0.5 * K * (J ** 2 - 1))[:, None, None] * eye + s
-    Finv = np.linalg.inv(F)
     P = tau @ np.swapaxes(Finv, 1, 2)
     plastic = Finv @ be @ np.swapaxes(Finv, 1, 2) * (J ** (2 / 3))[:, None, None] \
         if model == "finite_strain_j2" else state.plastic

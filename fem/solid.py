@@ -86,6 +86,7 @@ class Solid:
         self._saved = None
         self._forms = None
         self._solver = None
+        self._matrix = None
         self._resultants = {}          # compiled forms of resultant(), by term
 
     # --- forms ---------------------------------------------------------------------
@@ -120,6 +121,9 @@ class Solid:
             residual += term
             jacobian += ufl.derivative(term, self.u, self.w)
         self._forms = fem.form(residual), fem.form(jacobian)
+        if self._matrix is not None:
+            self._matrix.destroy()
+        self._matrix = fpetsc.create_matrix(self._forms[1])   # reassembled in place: MUMPS keeps its analysis
         n = self.V.dofmap.index_map.size_local * self.V.dofmap.index_map_bs
         self._free = np.ones(n, dtype=bool)
         for bc in self.bcs:
@@ -205,11 +209,12 @@ class Solid:
         dx = self.u.vector.duplicate()
         overshot = False
         while norm > tol and report.iterations < max_iterations:
-            A = fpetsc.assemble_matrix(jacobian, self.bcs)
+            A = self._matrix
+            A.zeroEntries()
+            fpetsc.assemble_matrix(A, jacobian, self.bcs)
             A.assemble()
             ksp = self._linear_solver(A)
             ds = self._solve(ksp, b, dx)
-            _destroy(A)    # the KSP keeps its own reference until the next operator
             if ksp.getConvergedReason() < 0 or not np.all(np.isfinite(dx.array_r)) or not np.isfinite(ds):
                 # A failed factorisation is not reused. Destroyed, not only dropped: a
                 # dropped KSP kept its MUMPS factors (130 MB each on the push-bend blank).
