@@ -46,14 +46,20 @@ elbow: setup
 elbow-paper: setup
 	$(PYTHON) -m orchestrator run cases/elbow-paper.toml --out runs/elbow-paper
 
-# A case with the accelerator off, eq. 3.2 and eq. 3.1 (case variants and runs in runs/compare-$(1)/).
+# A case with the accelerator off, eq. 3.2 and eq. 3.1 (case variants and runs in runs/compare-$(1)/),
+# the three side by side at once, so that each sees the same load of this shared machine
+# (cpu_time_s in each summary: the cost of the run itself). Output in runs/compare-$(1)/<mode>.out.
 COMPARE_MODES = off eq3.2 eq3.1
 define compare_modes
 	mkdir -p runs/compare-$(1)
-	for m in $(COMPARE_MODES); do \
-	  sed 's/^\[output\]/[accelerator]\nmode = "'$$m'"\n\n[output]/' cases/$(1).toml > runs/compare-$(1)/$(1)-$$m.toml && \
-	  $(PYTHON) -m orchestrator run runs/compare-$(1)/$(1)-$$m.toml --out runs/compare-$(1)/$$m || exit 1; \
-	done
+	pids=; for m in $(COMPARE_MODES); do \
+	  sed 's/^\[output\]/[accelerator]\nmode = "'$$m'"\n\n[output]/' cases/$(1).toml > runs/compare-$(1)/$(1)-$$m.toml || exit 1; \
+	  $(PYTHON) -m orchestrator run runs/compare-$(1)/$(1)-$$m.toml --out runs/compare-$(1)/$$m \
+	    > runs/compare-$(1)/$$m.out 2>&1 & pids="$$pids $$!"; \
+	done; \
+	echo "compare-$(1): $(COMPARE_MODES) running side by side (progress: tail -f runs/compare-$(1)/<mode>.out)"; \
+	failed=0; for p in $$pids; do wait $$p || failed=1; done; \
+	tail -n 3 $(addprefix runs/compare-$(1)/,$(addsuffix .out,$(COMPARE_MODES))); exit $$failed
 endef
 
 # elbow in the three modes, side by side, with the Table-1-style runs/compare-elbow/table.json.
@@ -126,7 +132,7 @@ perf-fem: setup
 	mpirun -np $(NP) $(PYTHON) -m fem.perf
 
 test: setup
-	$(PYTHON) -m pytest -q tests
+	$(PYTHON) -m pytest -q --durations=15 tests
 
 clean:
 	rm -rf runs .cache

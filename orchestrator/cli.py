@@ -36,7 +36,8 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("runs", type=Path, nargs="+", help="run folders (with summary.json and history.h5)")
     c.add_argument("--out", type=Path, default=Path("runs/compare.png"), help="PNG file (default runs/compare.png)")
     c.add_argument("--table", type=Path, default=None,
-                   help="also a JSON table by accelerator mode: wall_time_s, forming_force_N (e.g. table.json)")
+                   help="also a JSON table by accelerator mode: wall_time_s, cpu_time_min, forming_force_N "
+                        "(e.g. table.json)")
     t = sub.add_parser("tradeoff", help="sweep settings of a case: wall time against error, Pareto plot",
                        description="Run a case with settings varied one at a time around their finest "
                                    "values (and all at their coarsest), measure wall time and the error "
@@ -233,7 +234,8 @@ def main(argv=None) -> int:
             _report(f"compare: {e}")
             return EXIT_BAD_INPUT
         for r in rows:
-            print(f"{r['run']}: accelerator {r['accelerator']}, {r['wall_time_s']:.1f} s, final piston force "
+            print(f"{r['run']}: accelerator {r['accelerator']}, {r['wall_time_s']:.1f} s ({r['cpu_time_s']:.1f} s of "
+                  f"CPU), final piston force "
                   f"{r['final_piston_force_N']:.4g} N ({100 * r['force_difference_vs_first']:+.2f} % vs the first)")
         print(f"wrote {a.out} and {a.out.with_suffix('.json')}")
         return EXIT_OK

@@ -38,6 +38,7 @@ def table(runs: list[dict]) -> list[dict]:
     first = runs[0]["history"]["piston_force"][-1]
     return [{"run": r["folder"], "accelerator": r["summary"].get("accelerator"),
              "case": r["summary"].get("case"), "wall_time_s": float(r["history"]["elapsed_s"][-1]),
+             "cpu_time_s": float(r["history"]["cpu_time_s"][-1]),
              "final_piston_force_N": float(r["history"]["piston_force"][-1]),
              "force_difference_vs_first": float(r["history"]["piston_force"][-1] / first - 1),
              "increments": int(len(r["history"]["stroke"]))} for r in runs]
@@ -57,6 +58,7 @@ def compare(folders: list[Path], png: Path, table_path: Path | None = None) -> l
     if table_path is not None:
         write_json(table_path, {r["accelerator"]: {"wall_time_s": r["wall_time_s"],
                                                    "wall_time_min": r["wall_time_s"] / 60,
+                                                   "cpu_time_min": r["cpu_time_s"] / 60,
                                                    "forming_force_N": r["final_piston_force_N"],
                                                    "run": r["run"]} for r in rows})
     return rows

@@ -94,6 +94,7 @@ class DemScene:
         self.case, self.case_path, self.out, self.comm = case, case_path, Path(out), comm
         self.root = comm.rank == 0
         self.t0 = time.perf_counter()
+        self.cpu0 = time.process_time()    # this process's CPU time: the cost when runs share the cores
         self.history = History(self.out / "history.h5") if self.root else None
         self.increments_done = 0
         self.stroke = 0.0                  # m, reached by the increments done
@@ -416,6 +417,7 @@ class DemScene:
         return {"increments_done": self.increments_done, "stroke": self.stroke, "step": self.step,
                 "cutbacks": self.cutbacks, "balls": self.balls, "last_row": self.last_row, "ratio": self.ratio,
                 "dem_time_s": self.dem.run_time, "elapsed_s": time.perf_counter() - self.t0,
+                "cpu_time_s": time.process_time() - self.cpu0,
                 "accelerator_stages": stages}, {}
 
     def restore_state(self, values: dict, arrays: dict[str, np.ndarray]):
@@ -424,6 +426,7 @@ class DemScene:
         self.stroke, self.step, self.cutbacks = values["stroke"], values["step"], values["cutbacks"]
         self.balls, self.last_row = values["balls"], values["last_row"]
         self.t0 = time.perf_counter() - values["elapsed_s"]
+        self.cpu0 = time.process_time() - values["cpu_time_s"]
 
     def resume(self, point: checkpoint.Point):
         """Instead of :meth:`initialise`: the state of the checkpoint ``point``, the outputs
@@ -497,7 +500,8 @@ class DemScene:
                "wall_axial_force": self.whole(force_on_wall.sum(axis=0))[0], "unbalanced_ratio": state["ratio"],
                "pair_contacts": len(state["pairs"]), "wall_contacts": len(walls),
                "wall_pressure": pressure, "converged": state["converged"],
-               "elapsed_s": time.perf_counter() - self.t0, "dem_time_s": self.dem.run_time}
+               "elapsed_s": time.perf_counter() - self.t0, "cpu_time_s": time.process_time() - self.cpu0,
+               "dem_time_s": self.dem.run_time}
         self.say(f"  stroke {stroke * 1e3:.4f} mm: piston force {piston[0]:.4g} N, "
                  f"bottom force {-bottom[0]:.4g} N, wall mean pressure {pressure.mean():.4g} Pa")
         if self.root:
@@ -517,6 +521,7 @@ class DemScene:
             "contacts": {"pair": pairs, "wall": walls, "total": pairs + walls},
             "increments_done": self.increments_done,
             "wall_time_s": time.perf_counter() - self.t0,
+            "cpu_time_s": time.process_time() - self.cpu0,
             "dem_time_s": dem.run_time if dem is not None else 0.0,
             "final_unbalanced_ratio": self.ratio,
             "unbalanced_ratio_definition": "mean over particles of |net force| / mean |contact force| "
