@@ -67,9 +67,9 @@ def limit_row(**values) -> dict:
 
 
 def test_each_limit_names_its_cause_and_a_warn_only_limit_lets_the_run_go_on():
-    """passed_limits names every bound a row passes (a NaN residual passes its bound);
-    cases/elbow.toml warns of wrinkling and keeps the first passage, and still stops on
-    the die penetration."""
+    """passed_limits names every bound a row passes (a NaN residual passes its bound); with
+    limits.warn_only = ["wrinkle"] a scene warns of wrinkling and keeps the first passage,
+    and still stops on the die penetration."""
     t = 0.3
     assert passed_limits(Limits(), t, limit_row()) == []
     every = limit_row(wrinkle_mm=0.1, max_die_penetration_mm=0.031, energy_relative_residual=float("nan"))
@@ -78,7 +78,7 @@ def test_each_limit_names_its_cause_and_a_warn_only_limit_lets_the_run_go_on():
     assert onset == "wrinkling onset at stroke 29.5 mm: wrinkle indicator 0.1 mm > limits.wrinkle 0.25 x t"
 
     scene = ElbowScene.__new__(ElbowScene)      # check_limits reads the case and says, nothing else
-    scene.case = load_case(ROOT / "cases" / "elbow.toml")
+    scene.case = load_case(ROOT / "cases" / "elbow.toml").copy(update={"limits": Limits(warn_only=["wrinkle"])})
     said = []
     scene.say = said.append
     scene.check_limits(limit_row(wrinkle_mm=0.1))
