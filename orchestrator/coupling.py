@@ -630,9 +630,7 @@ class ElbowScene(CoupledScene):
                "max_die_penetration_mm": self.tube.max_penetration(),
                "max_overlap_ratio": float(np.r_[state["pairs"].overlap, walls.overlap, 0.0].max() / radius),
                **{f"energy_{k}": v for k, v in energy.items()},
-               "elapsed_s": time.perf_counter() - self.t0, "cpu_time_s": time.process_time() - self.cpu0,
-               "dem_time_s": self.dem.run_time,
-               "fem_time_s": self.fem_time}
+               **self.clocks(), "dem_time_s": self.dem.run_time, "fem_time_s": self.fem_time}
         if self.symmetry_broken(row):
             self.say(f"  warning: {self.symmetry_check(row)}")
         self.say(f"  stroke {stroke * 1e3:.2f} mm, bend {row['bend_angle_deg']:.1f} deg: forming force "

@@ -416,9 +416,11 @@ class DemScene:
         stages = [] if self.accelerator is None else self.accelerator.stages
         return {"increments_done": self.increments_done, "stroke": self.stroke, "step": self.step,
                 "cutbacks": self.cutbacks, "balls": self.balls, "last_row": self.last_row, "ratio": self.ratio,
-                "dem_time_s": self.dem.run_time, "elapsed_s": time.perf_counter() - self.t0,
-                "cpu_time_s": time.process_time() - self.cpu0,
-                "accelerator_stages": stages}, {}
+                "dem_time_s": self.dem.run_time, **self.clocks(), "accelerator_stages": stages}, {}
+
+    def clocks(self) -> dict:
+        """Wall time and this process's CPU time since the run began (s), resumes included."""
+        return {"elapsed_s": time.perf_counter() - self.t0, "cpu_time_s": time.process_time() - self.cpu0}
 
     def restore_state(self, values: dict, arrays: dict[str, np.ndarray]):
         """The scene's values of :meth:`checkpoint_state` (before :meth:`open`)."""
@@ -500,8 +502,7 @@ class DemScene:
                "wall_axial_force": self.whole(force_on_wall.sum(axis=0))[0], "unbalanced_ratio": state["ratio"],
                "pair_contacts": len(state["pairs"]), "wall_contacts": len(walls),
                "wall_pressure": pressure, "converged": state["converged"],
-               "elapsed_s": time.perf_counter() - self.t0, "cpu_time_s": time.process_time() - self.cpu0,
-               "dem_time_s": self.dem.run_time}
+               **self.clocks(), "dem_time_s": self.dem.run_time}
         self.say(f"  stroke {stroke * 1e3:.4f} mm: piston force {piston[0]:.4g} N, "
                  f"bottom force {-bottom[0]:.4g} N, wall mean pressure {pressure.mean():.4g} Pa")
         if self.root:
