@@ -81,12 +81,13 @@ class Tube:
         self._rate.reshape(-1, 3)[:, 0] = 1.0
         self._plug_rate = 1.0
         self._substep = None                                  # mm: the last converged sub-step's stroke
-        self._start = fem.Function(self.solid.V)             # u at the start of the sub-step
         self.work = dict.fromkeys(WORK, 0.0)
-        self._foundation_term = self._foundation_work = None
+        self._foundation_term = self._foundation_form = None
         if setup.foundation > 0:
             self._foundation_term = self._foundation(setup.foundation)
+            self._foundation_form = fem.form(self._foundation_term)
             self.solid.add_residual(self._foundation_term)
+        self._foundation_last = np.zeros_like(self.loads)   # N, nodal: its forces at the last converged state
         self.stroke = 0.0
         self.X = x = self.solid.V.tabulate_dof_coordinates()   # reference node positions (mm)
         self._rear = fem.Function(self.solid.V)
@@ -151,11 +152,12 @@ class Tube:
         F0 = ufl.Identity(3) + ufl.grad(self._predicted)
         n = ufl.dot(ufl.inv(F0).T, ufl.FacetNormal(self.mesh))
         n = n / ufl.sqrt(ufl.dot(n, n))
-        # Its work on the tube over the sub-step's straight path from _start to u (exact:
-        # the force is linear in u, its normal fixed by the prediction).
-        mean, step = 0.5 * (s.u + self._start), s.u - self._start
-        self._foundation_work = fem.form(-k * ufl.dot(mean - self._predicted, n) * ufl.dot(step, n) * self.ds_inner)
         return ufl.dot(ufl.dot(s.u - self._predicted, n) * k * n, s.v) * self.ds_inner
+
+    def _foundation_forces(self) -> np.ndarray:
+        """The foundation's nodal forces on the tube now (N, Function layout, ghost entries
+        partial, as the loads), at the present displacement and prediction."""
+        return -fem.assemble_vector(self._foundation_form).array
 
     def foundation_force(self) -> np.ndarray:
         """Resultant (3,) N of the foundation on the wall at the present state."""
@@ -212,7 +214,6 @@ class Tube:
                 if contact is not None:
                     contact.begin_increment()
             start = self.solid.u.x.array.copy()
-            self._start.x.array[:] = start
             self.solid.u.x.array[:] += self._rate * (target - self.stroke)
             if self.plug is not None:
                 station = self.plug.value
@@ -250,16 +251,20 @@ class Tube:
 
     def _account(self, target: float, loads_before: np.ndarray, u_before: np.ndarray):
         """Add a converged sub-step from stroke self.stroke to ``target`` to :attr:`work`:
-        the punch's and the nodal loads' work by the trapezoid rule, the stiffness
-        predictor's (exact on the straight path), the die friction's dissipation (its
-        slip since the sub-step began)."""
+        the punch's, the nodal loads' and the stiffness predictor's work by the trapezoid
+        rule on the forces of the last and this converged state, the die friction's
+        dissipation (its slip since the sub-step began). The predictor's forces at the
+        sub-step's start are those of the last state's own prediction: its new prediction
+        moves its anchor, not the tube, so the work of that move is in no state."""
         punch = self.forming_force()
         w = self.work
         w["punch"] += 0.5 * (w["punch_force"] + punch) * (target - self.stroke)
         w["punch_force"] = punch
         w["loads"] += 0.5 * self.nodal_work(loads_before + self.solid.point_forces, self.solid.u.x.array - u_before)
-        if self._foundation_work is not None:
-            w["predictor"] += self.mesh.comm.allreduce(fem.assemble_scalar(self._foundation_work), op=MPI.SUM)
+        if self._foundation_form is not None:
+            forces = self._foundation_forces()
+            w["predictor"] += 0.5 * self.nodal_work(self._foundation_last + forces, self.solid.u.x.array - u_before)
+            self._foundation_last = forces
         if self.contact is not None:
             w["die_friction"] += self.contact.slip_dissipation()
 
@@ -346,6 +351,8 @@ class Tube:
         self.work = dict(zip(WORK, (float(v) for v in arrays["work"])))
         if self.plug is not None:
             self.plug.set(station)
+        if self._foundation_form is not None:
+            self._foundation_last = self._foundation_forces()
 
     def _summed(self, values: np.ndarray, forward: bool = False) -> np.ndarray:
         """A nodal force array (Function layout) with its ghost contributions added to

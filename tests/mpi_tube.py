@@ -29,11 +29,12 @@ LENGTH, RADIUS = 40.0, 15.0
 
 def setup() -> TubeSetup:
     """A 40 mm blank at its die's bend, finite-strain J2 with a low yield stress (so one
-    increment leaves plastic strain), a 3 mm leading plug."""
+    increment leaves plastic strain), a 3 mm leading plug, the elbow's stiffness predictor."""
     line = Centreline(LENGTH, 45.0, math.pi / 2, 30.0)
     steel = Steel(young=2e5, poisson=0.3, yield_stress=20.0, strength=1200.0, exponent=0.4)
     return TubeSetup(Blank(RADIUS, 0.3, LENGTH, around=16, along=12), steel, "finite_strain_j2",
-                     die=Die(line, radius=RADIUS + 0.01, friction=0.05, penalty=1e4), front_plug=3.0)
+                     die=Die(line, radius=RADIUS + 0.01, friction=0.05, penalty=1e4), front_plug=3.0,
+                     foundation=100.0)
 
 
 def match(points: np.ndarray, reference: np.ndarray) -> tuple[np.ndarray, float]:
@@ -130,6 +131,10 @@ def main():
                                                                               par.plug_reaction()))
     out["force_difference"] = max(abs(a - b) for a, b in pairs) / max(abs(a) for a, _ in pairs)
     out["forming_force"] = [pairs[0][0], pairs[0][1]]
+    energy, energy_serial = par.energy(), serial.energy()
+    out["energy_difference"] = max(abs(energy[k] - energy_serial[k]) for k in energy) / \
+        max(abs(v) for v in energy_serial.values())
+    out["predictor_work"] = [energy_serial["predictor_work"], energy["predictor_work"]]
     out["deformed_wall_difference"] = float(np.abs(par.wall.points(par.solid.u)
                                                    - serial.wall.points(serial.solid.u)).max())
     t, ts = par.wall_thickness_at_wall(), serial.wall_thickness_at_wall()

@@ -132,3 +132,30 @@ def test_the_die_friction_dissipation_is_mu_times_normal_force_times_slip(pushed
     c = tube.contact
     ratio = c.slip_dissipation() / (0.05 * c.normal_force() * tube._substep)
     assert 0.8 < ratio < 1.01        # 0.887 measured: the tube shortens, so its front slips less than the punch
+
+
+def test_the_predictor_work_closes_the_account_of_a_linear_tube():
+    """A linear elastic half tube (no die) fed 1 mm in 4 increments on the stiffness
+    predictor of 100 N/mm³, under wall forces that change in size and pattern every
+    increment. For a linear model the trapezoid rule over equilibrium states is exact, so
+    the punch's, the loads' and the predictor's work equal the elastic energy to the
+    Newton tolerance, while the predictor's work is a large part of it. (Taken along each
+    sub-step's straight path from its newly predicted anchor, the predictor's work also
+    counts ½ k Δp·Δu per sub-step, the anchor's own move, which no state of the tube holds.)"""
+    from fem.tube import Tube, TubeSetup
+    from meshes.blank import Blank
+
+    tube = Tube(TubeSetup(Blank(15.0, 0.3, 30.0, around=16, along=6, half=True), Steel(young=200e3, poisson=0.3),
+                          "linear_elastic", foundation=100.0))
+    triangles = tube.wall.triangles
+    centres = tube.wall.points()[triangles].mean(axis=1)
+    radial = centres * [0, 1, 1] / np.linalg.norm(centres[:, 1:], axis=1, keepdims=True)
+    rng = np.random.default_rng(2)
+    for k in range(4):
+        f = radial * (0.5 + 0.5 * k) * rng.uniform(-1.0, 2.0, (len(triangles), 1))
+        tube.set_wall_forces(np.arange(len(triangles)), np.full((len(triangles), 3), 1 / 3), f)
+        assert tube.advance(0.25 * (k + 1)).converged
+    e = tube.energy()
+    assert e["elastic"] > 0
+    assert abs(e["predictor_work"]) > 0.1 * e["elastic"]
+    assert abs(e["residual"]) < 1e-6 * e["elastic"]

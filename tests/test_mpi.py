@@ -32,10 +32,13 @@ def test_wall_and_plug_loads_reach_the_same_nodes(two_ranks):
 
 
 def test_one_fem_increment_equals_the_serial_one(two_ranks):
+    """Its solution, reactions and energy account (the predictor's work from nodal forces
+    whose ghost entries are partial sums)."""
     assert two_ranks["converged"] == [True, True] and two_ranks["max_plastic_strain"] > 1e-4
     assert two_ranks["newton_iterations"][0] == two_ranks["newton_iterations"][1]
     assert two_ranks["displacement_difference"] < 1e-9 and two_ranks["force_difference"] < 1e-9
     assert two_ranks["deformed_wall_difference"] < 1e-9
+    assert two_ranks["energy_difference"] < 1e-9 and two_ranks["predictor_work"][0] != 0
 
 
 def test_wall_thickness_is_gathered_at_the_same_nodes(two_ranks):
