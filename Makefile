@@ -38,7 +38,8 @@ compress: setup
 bulge: setup
 	$(PYTHON) -m orchestrator run cases/bulge.toml --out runs/bulge
 
-# Push-bending to a 90° elbow (coarse: 10,064 balls in the half model, 32 elements around; about 25 min).
+# Push-bending to a 90° elbow (coarse: 10,064 balls in the half model, 32 elements around; about 50 min
+# serial on this machine, 26 min on 2 ranks with `make elbow-mpi`).
 elbow: setup
 	$(PYTHON) -m orchestrator run cases/elbow.toml --out runs/elbow
 
