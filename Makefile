@@ -13,7 +13,7 @@ DEBIAN_PACKAGES = liggghts libliggghts-dev liggghts-doc python3-dolfinx python3-
 	python3-pytest python3-tqdm python3-pint python3-pydantic openmpi-bin libopenblas0-pthread
 STAMP = .cache/setup.stamp
 
-.PHONY: setup run test settle compress bulge compare-bulge elbow elbow-paper compare-elbow elbow-small compare-half tradeoff tradeoff-elbow settle-mpi elbow-mpi mpi-small bench-accel extremes validate-fem push-bend perf-fem clean
+.PHONY: setup run test settle compress bulge compare-bulge elbow elbow-stiff elbow-paper compare-elbow elbow-small compare-half tradeoff tradeoff-elbow settle-mpi elbow-mpi mpi-small bench-accel extremes validate-fem push-bend perf-fem clean
 setup: $(STAMP)
 $(STAMP): Makefile
 	@missing=$$(for p in $(DEBIAN_PACKAGES); do dpkg-query -W -f='$${Status}\n' $$p 2>/dev/null \
@@ -42,6 +42,11 @@ bulge: setup
 # serial on this machine, 26 min on 2 ranks with `make elbow-mpi`).
 elbow: setup
 	$(PYTHON) -m orchestrator run cases/elbow.toml --out runs/elbow
+
+# elbow with a 10x stiffer filler (kn 2e6 N/m), which holds the wall behind the leading plug (long: about
+# 3.3x the DEM time; on 2 cores: mpirun -np 2 ... cases/elbow-stiff.toml).
+elbow-stiff: setup
+	$(PYTHON) -m orchestrator run cases/elbow-stiff.toml --out runs/elbow-stiff
 
 # The paper's parameters (R = 90 mm, 1.58 mm balls, 64 around, 5 elements per ball along): long, not in CI.
 elbow-paper: setup
