@@ -369,7 +369,8 @@ class DemScene:
                 continue
             cuts = 0
             bar.set_postfix_str(f"increment {k}, forming force {self.last_row['piston_force']:.4g} N", refresh=False)
-            bar.update(round((target - self.stroke) * mm, 6))
+            bar.n = round(target * mm, 6)      # the stroke itself, not a float sum that can pass the total
+            bar.refresh()
             self.stroke = target
             self.step = min(nominal, 1.5 * self.step)
             self.increment_done(k)
