@@ -43,8 +43,8 @@ bulge: setup
 elbow: setup
 	$(PYTHON) -m orchestrator run cases/elbow.toml --out runs/elbow
 
-# elbow with a 10x stiffer filler (kn 2e6 N/m), which holds the wall behind the leading plug (long: about
-# 3.3x the DEM time; on 2 cores: mpirun -np 2 ... cases/elbow-stiff.toml).
+# elbow with a 10x stiffer filler (kn 2e6 N/m), which delays the collapse behind the leading plug; it stops
+# at 31.4 mm on the wrinkle limit (3.3x the DEM time; on 2 cores: mpirun -np 2 ... cases/elbow-stiff.toml).
 elbow-stiff: setup
 	$(PYTHON) -m orchestrator run cases/elbow-stiff.toml --out runs/elbow-stiff
 
