@@ -82,11 +82,11 @@ class Tube:
         self._plug_rate = 1.0
         self._substep = None                                  # mm: the last converged sub-step's stroke
         self.work = dict.fromkeys(WORK, 0.0)
-        self._foundation_term = self._foundation_form = None
+        self._foundation_form = None
         if setup.foundation > 0:
-            self._foundation_term = self._foundation(setup.foundation)
-            self._foundation_form = fem.form(self._foundation_term)
-            self.solid.add_residual(self._foundation_term)
+            term = self._foundation(setup.foundation)
+            self._foundation_form = fem.form(term)
+            self.solid.add_residual(term)
         self._foundation_last = np.zeros_like(self.loads)   # N, nodal: its forces at the last converged state
         self.stroke = 0.0
         self.X = x = self.solid.V.tabulate_dof_coordinates()   # reference node positions (mm)
@@ -160,8 +160,9 @@ class Tube:
         return -fem.assemble_vector(self._foundation_form).array
 
     def foundation_force(self) -> np.ndarray:
-        """Resultant (3,) N of the foundation on the wall at the present state."""
-        return np.zeros(3) if self._foundation_term is None else -self.solid.resultant(self._foundation_term)
+        """Resultant (3,) N of the foundation on the wall at the last converged state (the
+        nodal forces :meth:`_account` keeps; each element's part on one rank)."""
+        return self.mesh.comm.allreduce(self._foundation_last.reshape(-1, 3).sum(axis=0), op=MPI.SUM)
 
     # --- loads ---------------------------------------------------------------------------
 
