@@ -21,13 +21,16 @@ from orchestrator import checkpoint
 from orchestrator.case import load_case
 
 INCREMENTS = 4
+STEP_MM = 1.0
 
 
 def short_elbow() -> dict:
     """cases/elbow-small.toml (half model, plastic, 10 mm leading plug) for 4 increments
-    of 2 mm: about 40 s."""
+    of 1 mm, with 24 elements around and 1 ms of relaxation at most: about 45 s."""
     data = tomllib.loads((ROOT / "cases" / "elbow-small.toml").read_text())
-    data["load"].update(stroke="8 mm", increments=INCREMENTS)
+    data["load"].update(stroke=f"{INCREMENTS * STEP_MM:g} mm", increments=INCREMENTS, relax_time="0.25 ms")
+    data["dem"].update(max_settle_time="1 ms")
+    data["fem"].update(around=24, along=10)
     return data
 
 
@@ -107,7 +110,7 @@ KILLS = [(k, float(d)) for k, d in zip((1, 2, 3), np.random.default_rng(7).unifo
 def test_a_killed_run_resumes_to_the_uninterrupted_result(short_case, increment, delay):
     case, folder = short_case
     out = folder / f"killed-{increment}"
-    kill_after(case, out, f"stroke {2 * increment:.2f} mm, bend", delay)
+    kill_after(case, out, f"stroke {STEP_MM * increment:.2f} mm, bend", delay)
     point = checkpoint.latest(out)
     assert increment - 1 <= point.increment <= increment + 1 and point.increment < INCREMENTS
     r = assert_resumes_to_the_reference(case, out, folder)
@@ -200,7 +203,8 @@ def test_each_divergence_is_cut_back_recorded_and_the_run_completes(short_case):
         stroke = f["stroke"][()]
     summary = json.loads((out / "summary.json").read_text())
     assert summary["status"] == "completed" and summary["cutbacks"]["count"] == 4
-    assert stroke[-1] == pytest.approx(8e-3) and stroke[0] == pytest.approx(1e-3)   # the first increment halved
+    assert stroke[-1] == pytest.approx(INCREMENTS * STEP_MM * 1e-3)
+    assert stroke[0] == pytest.approx(STEP_MM * 0.5e-3)   # the first increment halved
     ref_force, _ = results(folder / "reference")
     assert summary["forming_force_N"] == pytest.approx(ref_force[-1], rel=0.05)
 
@@ -246,7 +250,7 @@ def test_an_accelerator_failure_is_cut_back(short_case, tmp_path):
     """The accelerator's relaxation fails in increment 2 (eq. 3.2): cut back from the
     checkpoint of increment 1 with the accelerator reopened, and the run completes."""
     data = short_elbow()
-    data["load"].update(stroke="4 mm", increments=2)
+    data["load"].update(stroke=f"{2 * STEP_MM:g} mm", increments=2)
     data["accelerator"] = {"mode": "eq3.2"}
     case = write_case(tmp_path / "accelerated.toml", data)
     out = tmp_path / "run"
@@ -254,7 +258,7 @@ def test_an_accelerator_failure_is_cut_back(short_case, tmp_path):
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
     with h5py.File(out / "history.h5") as f:
         assert [c.decode() for c in f["cutbacks/cause"][()]] == ["accelerator failed"]
-        assert f["stroke"][-1] == pytest.approx(4e-3)
+        assert f["stroke"][-1] == pytest.approx(2 * STEP_MM * 1e-3)
     assert json.loads((out / "summary.json").read_text())["status"] == "completed"
 
 
