@@ -13,7 +13,7 @@ DEBIAN_PACKAGES = liggghts libliggghts-dev liggghts-doc python3-dolfinx python3-
 	python3-pytest python3-tqdm python3-pint python3-pydantic openmpi-bin libopenblas0-pthread
 STAMP = .cache/setup.stamp
 
-.PHONY: setup run test settle compress bulge compare-bulge elbow elbow-stiff elbow-paper compare-elbow elbow-small compare-half tradeoff tradeoff-elbow settle-mpi elbow-mpi mpi-small bench-accel extremes validate-fem push-bend perf-fem clean
+.PHONY: setup run test test-fast settle compress bulge compare-bulge elbow elbow-stiff elbow-paper compare-elbow elbow-small compare-half tradeoff tradeoff-elbow settle-mpi elbow-mpi mpi-small bench-accel extremes validate-fem push-bend perf-fem clean
 setup: $(STAMP)
 $(STAMP): Makefile
 	@missing=$$(for p in $(DEBIAN_PACKAGES); do dpkg-query -W -f='$${Status}\n' $$p 2>/dev/null \
@@ -118,7 +118,7 @@ mpi-small: setup
 
 # The accelerator against tuned pure LIGGGHTS at N = 2k, 10k, 40k (long: ~1 h; not a CI test).
 bench-accel: setup
-	$(PYTHON) -m orchestrator.bench $(BENCH_ARGS)
+	$(PYTHON) -m orchestrator bench-accel $(BENCH_ARGS)
 
 # The short elbow at the edges of the process window, 15 cases one after another (about 1 h; not a CI test).
 extremes: setup
@@ -126,19 +126,24 @@ extremes: setup
 
 # The tube model against analytic solutions (fine meshes; the tests run coarser ones).
 validate-fem: setup
-	$(PYTHON) -m fem.validate --out runs/validate-fem
+	$(PYTHON) -m orchestrator validate-fem --out runs/validate-fem
 
 # The tube alone pushed 2 mm into the elbow die's bend, with and without the leading plug (a few minutes).
 push-bend: setup
-	$(PYTHON) -m fem.push_bend --out runs/push-bend
+	$(PYTHON) -m orchestrator push-bend --out runs/push-bend
 
 # Time per Newton iteration of the tube, default elbow and paper-scale meshes, serial and on NP ranks.
 perf-fem: setup
-	$(PYTHON) -m fem.perf
-	mpirun -np $(NP) $(PYTHON) -m fem.perf
+	$(PYTHON) -m orchestrator perf-fem
+	mpirun -np $(NP) $(PYTHON) -m orchestrator perf-fem
 
+# The whole suite (what .ci/run calls), and the edit loop's subset: the solver-free and the
+# cheapest solver tests (markers in pytest.ini), under 2 minutes.
 test: setup
 	$(PYTHON) -m pytest -q --durations=15 tests
+
+test-fast: setup
+	$(PYTHON) -m pytest -q --durations=5 -m "not slow and not mpi" tests
 
 clean:
 	rm -rf runs .cache

@@ -1,1 +1,2 @@
-"""Adapters between the orchestrator and the solvers: the LIGGGHTS binding and the DEM adapter."""
+"""Adapters between the orchestrator and the solvers: the LIGGGHTS binding (liggghts), the DEM
+adapter (dem) and the FEM adapter (fem)."""

@@ -17,11 +17,13 @@ import os
 import tempfile
 import time
 from dataclasses import dataclass
+from functools import partialmethod
 from pathlib import Path
 from string import Template
 
 import numpy as np
 
+from adapters.constants import BALL, SYMMETRY, SYMMETRY_STIFFNESS, SYMMETRY_WALL, WALL
 from adapters.liggghts import Liggghts
 
 # ORCHESTRATOR_TEMPLATES points at another template folder (tests inject faults this way).
@@ -41,13 +43,6 @@ WALL_COLUMNS = {"point": slice(0, 3), "x": slice(3, 6), "mesh": 6, "triangle": 7
                 "force_tangential": slice(15, 18), "overlap": 18}
 WALL_NCOLS = 19
 
-# LIGGGHTS atom types (ligghts_inputs/setup.in): the balls, the walls, and the
-# frictionless symmetry plane of a half model (the wall named SYMMETRY_WALL).
-BALL, WALL, SYMMETRY = 1, 2, 3
-SYMMETRY_WALL = "symmetry"
-# A ball at height z < r meets its mirror image with overlap 2r − 2z, twice the wall
-# overlap r − z: the symmetry plane has twice the ball stiffness.
-SYMMETRY_STIFFNESS = 2.0
 
 
 def type_matrix(ball: float, wall: float, symmetry: float) -> str:
@@ -182,6 +177,8 @@ class Dem:
         self.walls: dict[str, Path] = {}
         self.route = "memory" if lmp.comm.size == 1 else "dump"
         self.run_time = 0.0
+        self._drag = 0.0                     # kg/s of ``fix viscous`` (0: none)
+        self._moving: set[str] = set()       # walls with a translation fix (:meth:`translate_wall`)
 
     # --- setup -------------------------------------------------------------------
 
@@ -220,8 +217,48 @@ class Dem:
     def _drop_walls(self):
         if not self.walls:
             return
+        self.lmp.commands("\n".join(f"unfix move_{k}" for k in sorted(self._moving)))
+        self._moving.clear()
         self.lmp.commands(f"uncompute {self.WALL}_a\nuncompute {self.WALL}_s\nuncompute {self.WALL}\n"
                           "unfix walls\n" + "\n".join(f"unfix wall_{k}" for k in self.walls))
+
+    def translate_wall(self, name: str, velocity: float, steps: int):
+        """Move wall ``name`` along x at ``velocity`` (m/s) for ``steps`` time steps, then
+        hold it. One move/mesh fix per wall, its velocity a variable set to 0 while the
+        wall rests (a removed move/mesh fix would leave the wall's velocity behind); a
+        redefinition of the walls (:meth:`set_walls`) drops it."""
+        if name not in self._moving:
+            self.lmp.commands(f"variable {name}_vx equal 0\nvariable zero equal 0\n"
+                              f"fix move_{name} all move/mesh mesh wall_{name} linear/variable v_{name}_vx v_zero v_zero")
+            self._moving.add(name)
+        self.lmp.command(f"variable {name}_vx equal {velocity!r}")
+        self.run(steps)
+        self.lmp.command(f"variable {name}_vx equal 0")
+
+    def set_drag(self, drag: float):
+        """A global drag F = −drag·v on every ball (kg/s, ``fix viscous``); 0: none."""
+        if drag > 0:
+            self.lmp.command(f"fix viscous all viscous {drag!r}")
+        elif self._drag > 0:
+            self.lmp.command("unfix viscous")
+        self._drag = drag
+
+    def set_damping(self, gamma: float, gamma_wall: float, drag: float):
+        """Contact damping (1/s, :func:`damping_properties`) and the global drag (kg/s)."""
+        self.lmp.commands(damping_commands(gamma, gamma_wall))
+        self.set_drag(drag)
+
+    def add_balls(self, x: np.ndarray, diameter: float, density: float):
+        """Balls of ``diameter`` (m) and ``density`` (kg/m³) at the centres ``x`` (n, 3) m,
+        at rest; raises RuntimeError if LIGGGHTS creates fewer."""
+        self.lmp.commands("\n".join(f"create_atoms {BALL} single {p[0]!r} {p[1]!r} {p[2]!r} units box" for p in x))
+        if self.lmp.natoms != len(x):
+            raise RuntimeError(f"LIGGGHTS created {self.lmp.natoms} of {len(x)} balls")
+        self.set_size(diameter, density)
+
+    def set_size(self, diameter: float, density: float):
+        """Every ball's diameter (m), its mass from ``density`` (kg/m³)."""
+        self.lmp.command(f"set group all diameter {diameter!r} density {density!r}")
 
     def swap_mesh(self, name: str, stl: Path):
         """Replace one wall's mesh by a new STL file, keeping the particles."""
@@ -252,42 +289,30 @@ class Dem:
         """``run 0``: forces and contact lists for the present positions."""
         self._timed("run 0 post no")
 
-    def positions(self) -> np.ndarray:
-        """All particle centres ordered by id, shape (natoms, 3) (m)."""
-        return self.lmp.gather("x", 3)
+    def _gather(self, name: str, cols: int) -> np.ndarray:
+        """Every ball's per-atom ``name`` ordered by id: (natoms, cols), (natoms,) for one column."""
+        values = self.lmp.gather(name, cols)
+        return values[:, 0] if cols == 1 else values
 
-    def set_positions(self, x: np.ndarray):
-        self.lmp.scatter("x", x)
+    def _scatter(self, name: str, values: np.ndarray):
+        self.lmp.scatter(name, values)
 
-    def velocities(self) -> np.ndarray:
-        return self.lmp.gather("v", 3)
+    # Per-atom state of every ball, ordered by id, in SI; forces and torques as of the last run.
+    positions = partialmethod(_gather, "x", 3)                   # (natoms, 3) m
+    set_positions = partialmethod(_scatter, "x")
+    velocities = partialmethod(_gather, "v", 3)                  # (natoms, 3) m/s
+    set_velocities = partialmethod(_scatter, "v")
+    angular_velocities = partialmethod(_gather, "omega", 3)      # (natoms, 3) rad/s
+    set_angular_velocities = partialmethod(_scatter, "omega")
+    net_forces = partialmethod(_gather, "f", 3)                  # (natoms, 3) N, gravity and walls included
+    torques = partialmethod(_gather, "torque", 3)                # (natoms, 3) N m
+    masses = partialmethod(_gather, "rmass", 1)                  # (natoms,) kg
+    radii = partialmethod(_gather, "radius", 1)                  # (natoms,) m
+    set_radii = partialmethod(_scatter, "radius")                # the masses are left as they are
 
-    def set_velocities(self, v: np.ndarray):
-        self.lmp.scatter("v", v)
-
-    def angular_velocities(self) -> np.ndarray:
-        return self.lmp.gather("omega", 3)
-
-    def set_angular_velocities(self, w: np.ndarray):
-        self.lmp.scatter("omega", w)
-
-    def torques(self) -> np.ndarray:
-        """Net torque on each particle ordered by id, shape (natoms, 3) (N m), as of the last run."""
-        return self.lmp.gather("torque", 3)
-
-    def masses(self) -> np.ndarray:
-        return self.lmp.gather("rmass", 1)[:, 0]
-
-    def net_forces(self) -> np.ndarray:
-        """Net force on each particle ordered by id, shape (natoms, 3) (N), as of the last run."""
-        return self.lmp.gather("f", 3)
-
-    def radii(self) -> np.ndarray:
-        return self.lmp.gather("radius", 1)[:, 0]
-
-    def set_radii(self, r: np.ndarray):
-        """Radii ordered by id (m); masses are left as they are."""
-        self.lmp.scatter("radius", r)
+    def kinetic_energy(self) -> float:
+        """Translational kinetic energy of the balls (J), as of the last run."""
+        return self.lmp.compute_scalar("ke")
 
     # --- contact lists -----------------------------------------------------------
 

@@ -23,7 +23,7 @@ from fem.die import QUADRATURE_DEGREE, Die, DieContact
 from fem.material import State, Steel
 from fem.plug import LeadingPlug
 from fem.solid import NewtonReport, Solid
-from fem.transfer import InnerWall, SharedNodes, nodal_forces, plug_loads
+from fem.wall import InnerWall, SharedNodes, nodal_forces, plug_loads
 from meshes.blank import FRONT, INNER, OUTER, REAR, SYMMETRY, Blank, build
 
 
@@ -179,7 +179,7 @@ class Tube:
     def add_front_forces(self, centre: np.ndarray, force: np.ndarray, moment: np.ndarray):
         """A rigid plug's load on the front face: resultant ``force`` (3,) N and ``moment``
         (3,) N·mm about ``centre`` (3,) mm (deformed), spread over the face's nodes
-        (fem.transfer.plug_loads), added to the loads of the next ``advance``; under MPI
+        (fem.wall.plug_loads), added to the loads of the next ``advance``; under MPI
         the whole face is gathered and each rank loads the nodes it owns."""
         front = self._front
         x = front.gather(self.X[front.local] + self.solid.u.x.array.reshape(-1, 3)[front.local])

@@ -14,6 +14,8 @@ import pint
 import pydantic
 from pydantic import BaseModel, Field, root_validator, validator
 
+from orchestrator.contact import ContactModel
+
 UREG = pint.UnitRegistry()
 SI_UNITS = {"m": "length", "kg/m^3": "density", "N/m": "stiffness", "Pa": "pressure",
             "s": "time", "m/s": "velocity", "m/s^2": "acceleration", "rad": "angle",
@@ -135,30 +137,8 @@ class Particles(Section):
         return v
 
     @property
-    def frictional(self) -> bool:
-        """Friction anywhere: tangential springs and rotations are then modelled."""
-        return self.friction > 0 or self.wall_friction > 0
-
-    @property
     def mass(self) -> float:
         return self.density * math.pi * self.diameter ** 3 / 6
-
-    def stiffness(self) -> tuple[float, float]:
-        """(kn, kt) in N/m. From E and ν: Hertz linearised at the characteristic velocity
-        (kn = 16/15 √R* E* (15 m* V² / (16 √R* E*))^(1/5), kt = kn·2(1−ν)/(2−ν))."""
-        if self.kn is not None:
-            return self.kn, self.kt if self.kt is not None else self.kn
-        nu, r_eff, m_eff = self.poisson_ratio, self.diameter / 4, self.mass / 2
-        e_eff = self.youngs_modulus / (2 * (1 - nu ** 2))
-        kn = 16 / 15 * math.sqrt(r_eff) * e_eff * (
-            15 * m_eff * self.characteristic_velocity ** 2 / (16 * math.sqrt(r_eff) * e_eff)) ** 0.2
-        return kn, kn * 2 * (1 - nu) / (2 - nu)
-
-    def critical_timestep(self) -> float:
-        """sqrt(m / k): Verlet's limit for the stiffest mode of a chain of balls, with
-        k = max(kn, 2.5 kt) so the rotational mode of a sheared ball is covered too (s)."""
-        kn, kt = self.stiffness()
-        return math.sqrt(self.mass / max(kn, 2.5 * kt))
 
 
 class Dem(Section):
@@ -190,7 +170,7 @@ class Load(Section):
                                                           "in a row before the run stops")
 
 
-class Accelerator(Section):
+class AcceleratorSettings(Section):
     """Static solves once the contact network stops changing (orchestrator.accelerator)."""
     mode: Literal["off", "eq3.2", "eq3.1"] = "off"
     tolerance: float = Field(1e-4, gt=0, lt=1)
@@ -260,7 +240,7 @@ class Case(BaseModel):
     particles: Particles
     dem: Dem = Dem()
     load: Load = Load()
-    accelerator: Accelerator = Accelerator()
+    accelerator: AcceleratorSettings = AcceleratorSettings()
     output: Output = Output()
     fem: Fem = Fem()
     die: Die = Die()
@@ -273,10 +253,12 @@ class Case(BaseModel):
         if p.diameter >= bore / 2:
             raise ValueError(f"particles.diameter = {p.diameter * 1e3:g} mm: must be less than half the "
                              f"tube bore ({bore * 1e3:g} mm) for a packing")
-        dt_c = p.critical_timestep()
+        contact = ContactModel.from_sections(p, dem)
+        dt_c = contact.critical_timestep
         if dem.timestep is not None and dem.timestep > dt_c:
             raise ValueError(f"dem.timestep = {dem.timestep:g} s: above the critical step "
-                             f"{dt_c:.3g} s = sqrt(m / max(kn, 2.5 kt)); allowed 0 < timestep <= {dt_c:.3g} s")
+                             f"{dt_c:.3g} s = sqrt(m / max(kn, 2.5 kt)) (sqrt(m / kn) without friction); "
+                             f"allowed 0 < timestep <= {dt_c:.3g} s")
         if v["scene"] in ("compress", "bulge", "elbow") and load.stroke <= 0:
             raise ValueError(f"load.stroke = 0: the {v['scene']} scene needs a stroke > 0")
         if v["scene"] == "elbow":
@@ -291,7 +273,7 @@ class Case(BaseModel):
         elif load.stroke >= 0.5 * tube.straight_length:
             raise ValueError(f"load.stroke = {load.stroke * 1e3:g} mm: must be less than half the "
                              f"straight_length ({tube.straight_length * 500:g} mm)")
-        if v["accelerator"].mode == "eq3.1" and not p.frictional:
+        if v["accelerator"].mode == "eq3.1" and not contact.frictional:
             raise ValueError("accelerator.mode = \"eq3.1\": tangential springs and rotations need friction > 0; "
                              "a frictionless case uses \"eq3.2\"")
         if v["scene"] == "elbow" and (tube.bend_angle <= 0 or tube.bend_radius <= 0):
@@ -324,10 +306,14 @@ class Case(BaseModel):
         return v
 
     @property
+    def contact_model(self) -> ContactModel:
+        """kn, kt, damping, friction and the time step (orchestrator.contact)."""
+        return ContactModel.from_sections(self.particles, self.dem)
+
+    @property
     def timestep(self) -> float:
-        if self.dem.timestep is not None:
-            return self.dem.timestep
-        return self.dem.timestep_fraction * self.particles.critical_timestep()
+        """The DEM time step (s): dem.timestep, or dem.timestep_fraction × the critical step."""
+        return self.contact_model.timestep
 
     @property
     def half(self) -> bool:

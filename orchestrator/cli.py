@@ -1,4 +1,7 @@
-"""Command line: ``python3 -m orchestrator {validate,run,compare,tradeoff,extremes,dem-script} ...``.
+"""Command line: ``python3 -m orchestrator COMMAND ...``, one entry point for runs and
+studies: validate, run, compare, tradeoff, extremes, the solver studies
+(:data:`orchestrator.studies.SOLVER_STUDIES`: bench-accel, validate-fem, perf-fem,
+push-bend; their options after the command, ``COMMAND --help``) and dem-script.
 
 Exit codes: 0 ok, 1 runtime failure, 2 bad input.
 """
@@ -10,6 +13,7 @@ import sys
 from pathlib import Path
 
 from orchestrator.case import CaseError, load_case
+from orchestrator.studies import SOLVER_STUDIES
 from orchestrator.supervisor import (EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, WORKER_BUG, SolverError,
                                      mpi_rank, run_worker)
 
@@ -51,11 +55,13 @@ def _parser() -> argparse.ArgumentParser:
     t.add_argument("--out", type=Path, default=None, help="output folder (default runs/tradeoff-<case name>)")
     x = sub.add_parser("extremes", help="the elbow at the edges of the process window: results.json and a table",
                        description="Run the short coupled elbow with its settings at the edges of the process "
-                                   "window, one at a time (orchestrator.extremes); writes DIR/results.json and "
+                                   "window, one at a time (orchestrator.studies.extremes); writes DIR/results.json and "
                                    "DIR/extremes.png.")
     x.add_argument("--out", type=Path, default=Path("runs/extremes"), help="output folder (default runs/extremes)")
     x.add_argument("--only", nargs="+", default=None, metavar="LABEL", help="only these cases, e.g. default kn/10")
     x.add_argument("--time-limit", type=float, default=None, help="s per case (default 1800)")
+    for name, (_, text) in SOLVER_STUDIES.items():
+        sub.add_parser(name, help=text, add_help=False)
     d = sub.add_parser("dem-script", help="run a plain LIGGGHTS input deck through the binding",
                        description="Run an ordinary LIGGGHTS input file in-process through libliggghts, "
                                    "with the same screen and log output as the liggghts binary.")
@@ -157,7 +163,7 @@ def _setting(text: str):
 
 
 def _tradeoff(a) -> int:
-    from orchestrator.tradeoff import report, sweep
+    from orchestrator.studies.tradeoff import report, sweep
 
     code = _validate(a.case)
     if code != EXIT_OK:
@@ -181,7 +187,7 @@ def _tradeoff(a) -> int:
 
 
 def _extremes(a) -> int:
-    from orchestrator import extremes
+    from orchestrator.studies import extremes
 
     if a.time_limit is not None and not a.time_limit > 0:
         _report(f"--time-limit {a.time_limit:g}: must be > 0 (s)")
@@ -196,6 +202,9 @@ def _extremes(a) -> int:
 
 
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if argv and argv[0] in SOLVER_STUDIES:     # the study's own options, parsed in the solver process
+        return _supervise(["study", *argv], [], None)
     a = _parser().parse_args(argv)
     if a.cmd == "validate":
         code = _validate(a.case)
@@ -227,7 +236,7 @@ def main(argv=None) -> int:
         return _supervise(["run", str(a.case), "--out", str(out)] + (["--resume"] if a.resume else []),
                           [out / "liggghts.screen", out / "liggghts.log"], out)
     if a.cmd == "compare":
-        from orchestrator.compare import CompareError, compare
+        from orchestrator.studies.compare import CompareError, compare
         try:
             rows = compare(a.runs, a.out, a.table)
         except CompareError as e:

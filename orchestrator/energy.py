@@ -25,9 +25,9 @@ negative filler dissipation is energy made by the DEM (a timestep, an overlap or
 coupling that pumps energy in)."""
 from __future__ import annotations
 
-import numpy as np
+from dataclasses import asdict, dataclass
 
-JOULE_PER_NMM = 1e-3
+import numpy as np
 
 
 def contact_energy(overlap: np.ndarray, force_normal: np.ndarray, force_tangential: np.ndarray,
@@ -61,3 +61,32 @@ def balance(tube: dict, punch_face_work: float, wall_work: float, filler_change:
             "filler_dissipation_J": dissipation, "fem_residual_J": tube["residual"],
             "coupling_mismatch_J": tube["load_work"] + wall_work, "residual_J": residual,
             "relative_residual": residual / punch if punch > 0 else float("nan")}
+
+
+@dataclass
+class Account:
+    """The filler's side of the account over a coupled run (J, N, m, whole tube): the
+    punch face's work (trapezoid on its force over the increments) and the tube wall's,
+    from the state bending starts from (``filler_initial``, ``tube_initial``)."""
+    filler_initial: float                # J, the filler's spring energy then
+    punch_face_force: float              # N, the punch face's push of the last DEM state
+    tube_initial: dict                   # J, the tube's terms then
+    punch_face_work: float = 0.0
+    wall_work: float = 0.0
+
+    def step(self, start: float, stroke: float, push: float, wall_work: float):
+        """An increment from stroke ``start`` to ``stroke`` (m) that ends with the punch
+        face pushing ``push`` (N), the wall having done ``wall_work`` (J) on the filler's
+        nodal forces."""
+        self.punch_face_work += 0.5 * (self.punch_face_force + push) * (stroke - start)
+        self.punch_face_force = push
+        self.wall_work -= wall_work
+
+    def balance(self, tube: dict, springs: float, kinetic: float) -> dict:
+        """:func:`balance` since bending began, from the tube's terms now (J), the filler's
+        spring and kinetic energy now (J)."""
+        change = {k: v - self.tube_initial[k] for k, v in tube.items()}
+        return balance(change, self.punch_face_work, self.wall_work, springs - self.filler_initial, kinetic)
+
+    def values(self) -> dict:
+        return asdict(self)

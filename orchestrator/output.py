@@ -62,3 +62,8 @@ def read_history(path: Path, group: str = "/") -> dict[str, np.ndarray]:
     with h5py.File(path, "r") as f:
         g = f[group]
         return {k: g[k][()] for k in g if isinstance(g[k], h5py.Dataset)}
+
+
+def increment_times(history: dict) -> np.ndarray:
+    """Wall time of each increment (s): differences of a history's cumulative times."""
+    return np.diff(np.concatenate([[0.0], history["elapsed_s"]]))

@@ -10,7 +10,7 @@ import numpy as np
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
-from orchestrator.output import read_history  # noqa: E402
+from orchestrator.output import increment_times, read_history  # noqa: E402
 
 
 def plot_compress(history: Path, png: Path):
@@ -99,9 +99,8 @@ def plot_wall_pressure(x: np.ndarray, force: np.ndarray, area: np.ndarray, png: 
 
 
 def plot_compare(runs: list[dict], png: Path):
-    """Runs of one case side by side (see orchestrator.compare); for the elbow also the
+    """Runs of one case side by side (see orchestrator.studies.compare); for the elbow also the
     final shape: ovality along the blank and its difference from the first run."""
-    from orchestrator.compare import increment_times
 
     shapes = all("ovality" in r["history"] for r in runs)
     fig, axes = plt.subplots(2, 3 if shapes else 2, figsize=(16 if shapes else 11, 8))

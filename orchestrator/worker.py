@@ -2,39 +2,25 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 import sys
 import traceback
 from pathlib import Path
 
 from orchestrator.case import CaseError, load_case
+from orchestrator.studies import SOLVER_STUDIES
 from orchestrator.supervisor import EXIT_BAD_INPUT, WORKER_BUG, WORKER_REPORTED
 
 
 def run_case(case_path: Path, out: Path, resume: bool = False) -> int:
-    from orchestrator import checkpoint
-    from orchestrator.output import write_json
-    from orchestrator.scenes import DemScene, SceneError
+    from orchestrator.scenes.filler import SceneError
+    from orchestrator.stage import Stage
 
-    case = load_case(case_path)
-    if case.scene == "bulge":
-        from orchestrator.coupling import BulgeScene as Scene
-    elif case.scene == "elbow":
-        from orchestrator.coupling import ElbowScene as Scene
-    else:
-        Scene = DemScene
-    scene = Scene(case, case_path, out)
+    stage = Stage(load_case(case_path), case_path, out)
     try:
-        if resume:
-            scene.resume(checkpoint.latest(out))
-        else:
-            scene.initialise()
-        scene.solve_increments()
-        scene.finalise()
+        stage.run(resume)
     except SceneError as e:
-        summary = scene.summary("failed", str(e))  # collective: every rank takes part
-        if scene.root:
-            print(f"error: {e}", file=sys.stderr)
-            write_json(out / "summary.json", summary)
+        stage.fail(e)      # collective: every rank takes part
         return WORKER_REPORTED
     return 0
 
@@ -57,10 +43,15 @@ def main(argv=None) -> int:
     d = sub.add_parser("dem-script")
     d.add_argument("deck", type=Path)
     d.add_argument("--log", type=Path, required=True)
+    s = sub.add_parser("study")
+    s.add_argument("name", choices=list(SOLVER_STUDIES))
+    s.add_argument("args", nargs=argparse.REMAINDER)
     a = ap.parse_args(argv)
     try:
         if a.cmd == "run":
             return run_case(a.case, a.out, a.resume)
+        if a.cmd == "study":     # a study that did not pass (exit 1) has said so
+            return WORKER_REPORTED if importlib.import_module(SOLVER_STUDIES[a.name][0]).main(a.args) else 0
         return dem_script(a.deck, a.log)
     except CaseError as e:
         print("\n".join(e.messages), file=sys.stderr)

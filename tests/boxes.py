@@ -2,16 +2,18 @@
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
 from mpi4py import MPI
 
-from adapters.dem import BALL, Dem, contact_properties, damping_commands, new_box
+from adapters.dem import Dem, contact_properties, new_box
 from adapters.liggghts import Liggghts
 from meshes.tube import TriMesh
-from orchestrator.accelerator import Accelerator, AcceleratorSettings, Material
+from orchestrator.accelerator import Accelerator
+from orchestrator.case import AcceleratorSettings
+from orchestrator.contact import ContactModel
 
 DENSITY = 7300.0
 
@@ -19,14 +21,17 @@ DENSITY = 7300.0
 @dataclass
 class Box:
     dem: Dem
-    material: Material
-    timestep: float
-    quiet: str
-    loud: str
+    contact: ContactModel
+
+    @property
+    def timestep(self) -> float:
+        return self.contact.timestep
 
     def accelerator(self, mode: str, **settings) -> Accelerator:
-        return Accelerator(self.dem, self.material, AcceleratorSettings(mode, **settings), self.timestep,
-                           quiet=self.quiet, loud=self.loud, say=lambda _: None)
+        """The accelerator with a case's [accelerator] ``settings`` (not validated: the tests
+        probe settings beyond a case's allowed range, e.g. a trigger of 0.5)."""
+        return Accelerator(self.dem, self.contact, AcceleratorSettings.construct(mode=mode, **settings),
+                           say=lambda _: None)
 
 
 def box_walls(size: np.ndarray, out: Path) -> dict[str, Path]:
@@ -51,12 +56,13 @@ def open_box(out: Path, size, x: np.ndarray, radius: float, kn: float = 2e5, kt:
              friction: float = 0.0, gravity: float = 0.0, damping: float = 0.5,
              start_radius: float | None = None) -> Box:
     """Balls of ``radius`` (created at ``start_radius``) at ``x`` (n, 3) in a box of planar
-    walls; gravity along −x. Time step and damping are those of ``radius``."""
+    walls; gravity along −x. Time step (0.2 × critical) and damping are those of
+    ``radius`` (orchestrator.contact)."""
     out.mkdir(parents=True, exist_ok=True)
     kt = kn if kt is None else kt
     mass = DENSITY * 4 / 3 * math.pi * radius ** 3
-    gamma = 2 * damping * math.sqrt(2 * kn / mass)
-    dt = 0.2 * math.sqrt(mass / max(kn, 2.5 * kt if friction > 0 else 0.0))
+    contact = ContactModel(kn, kt, friction, friction, mass, damping)
+    contact = replace(contact, timestep=0.2 * contact.critical_timestep)
     lmp = Liggghts(MPI.COMM_WORLD, log=out / "log.liggghts", screen=out / "screen.liggghts")
     dem = Dem(lmp, wall_model="model hooke/stiffness tangential history", wall_keywords="limitForce on",
               workdir=out)
@@ -64,14 +70,12 @@ def open_box(out: Path, size, x: np.ndarray, radius: float, kn: float = 2e5, kt:
     size = np.asarray(size, float)
     dem.run_template("setup.in", processors="* * *", box=new_box(-pad, size[0] + pad, -pad, size[1] + pad,
                                                                   -pad, size[2] + pad), skin=0.4 * radius,
-                     **contact_properties(kn, kt, gamma, gamma, friction, friction), timestep=dt, gravity=gravity,
-                     thermo=10 ** 6)
+                     **contact_properties(kn, kt, contact.gamma, contact.gamma_wall, friction, friction),
+                     timestep=contact.timestep, gravity=gravity, thermo=10 ** 6)
     dem.define_pair_computes()
     dem.set_walls(box_walls(size, out))
-    lmp.commands("\n".join(f"create_atoms {BALL} single {p[0]!r} {p[1]!r} {p[2]!r} units box" for p in x))
-    lmp.command(f"set group all diameter {2 * (start_radius or radius)!r} density {DENSITY!r}")
-    return Box(dem, Material(kn, kt, friction, friction), dt, damping_commands(0.0, 0.0),
-               damping_commands(gamma, gamma))
+    dem.add_balls(x, 2 * (start_radius or radius), DENSITY)
+    return Box(dem, contact)
 
 
 def random_box(out: Path, n: int, size: float, radius: float, grow: float, seed: int = 1, **kw) -> Box:
@@ -86,6 +90,6 @@ def random_box(out: Path, n: int, size: float, radius: float, grow: float, seed:
     box = open_box(out, [size] * 3, np.array(points), grow * radius, start_radius=small, **kw)
     for k in range(1, 31):
         d = 2 * (small + (grow * radius - small) * k / 30)
-        box.dem.lmp.command(f"set group all diameter {d!r} density {DENSITY!r}")
+        box.dem.set_size(d, DENSITY)
         box.dem.run(100)
     return box

@@ -58,10 +58,10 @@ def write_case(path: Path, data: dict) -> Path:
 def small_scene(tmp_path_factory):
     """A small settled tube packing (about 100 balls), LIGGGHTS open in this process."""
     from orchestrator.case import parse_case
-    from orchestrator.scenes import DemScene
+    from orchestrator.scenes.compress import CompressScene
 
     out = tmp_path_factory.mktemp("small")
-    scene = DemScene(parse_case(SMALL_CASE), Path("small.toml"), out)
+    scene = CompressScene(parse_case(SMALL_CASE), Path("small.toml"), out)
     scene.initialise()
     yield scene
     scene.dem.lmp.close()

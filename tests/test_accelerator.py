@@ -4,7 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from orchestrator.equilibrium import Settings, solve
+from orchestrator.accelerator.equilibrium import Settings, solve
 from tests.boxes import open_box, random_box
 
 R = 0.79e-3

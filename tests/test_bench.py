@@ -1,4 +1,4 @@
-"""The benchmark's bookkeeping (orchestrator/bench.py) without the solvers: the time to a
+"""The benchmark's bookkeeping (orchestrator/studies/bench.py) without the solvers: the time to a
 tolerance is from the last crossing, the force error over the union of contacts, the
 speedups against the baseline run and the table that quotes them."""
 from __future__ import annotations
@@ -9,7 +9,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from orchestrator import bench
+from orchestrator.studies import bench
 
 
 def snap(pairs: dict, piston: float) -> dict:

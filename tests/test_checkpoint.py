@@ -1,4 +1,4 @@
-"""Checkpoint, resume and cutback (orchestrator.checkpoint, DemScene.cut_back): a coupled
+"""Checkpoint, resume and cutback (orchestrator.checkpoint, Stage.cut_back): a coupled
 run killed with SIGKILL at three points and resumed ends exactly as the uninterrupted
 run; a resume that cannot be honoured is refused with a message; a checkpoint
 interrupted while being written leaves the previous one valid; faults injected in the
@@ -19,6 +19,8 @@ import pytest
 from conftest import PYTHON, ROOT, cli, mpirun, write_case
 from orchestrator import checkpoint
 from orchestrator.case import load_case
+
+pytestmark = [pytest.mark.slow]
 
 INCREMENTS = 4
 STEP_MM = 1.0
@@ -284,6 +286,7 @@ def two_ranks(short_case):
     return folder, through, stopped, point, resumed
 
 
+@pytest.mark.mpi
 def test_two_ranks_agree_with_one_within_the_fillers_spread(two_ranks):
     """Forming force per increment within 3 % of the serial run, bend angle within 0.5 %.
     Not closer: LIGGGHTS sums in another order on two ranks, and dolfinx partitions the
@@ -299,6 +302,7 @@ def test_two_ranks_agree_with_one_within_the_fillers_spread(two_ranks):
     assert par["bend_angle_deg"] == pytest.approx(ref["bend_angle_deg"], rel=0.005)
 
 
+@pytest.mark.mpi
 def test_a_two_rank_run_resumes_on_one_rank(two_ranks):
     """A LIGGGHTS error on 2 ranks: exit 1 with its text and the checkpoint of increment 2,
     which holds the tube whatever the partition; resumed on one rank, the run completes

@@ -5,11 +5,11 @@ import numpy as np
 import pytest
 
 from adapters.dem import WallContacts
-from adapters.transfer import MM, barycentric, wall_loads
-from fem.benchmarks import ELASTIC
+from adapters.fem import MM, barycentric, wall_loads
 from fem.tube import Tube, TubeSetup
 from meshes.blank import Blank
 from orchestrator.case import load_case
+from orchestrator.studies.fem_benchmarks import ELASTIC
 
 ROOT = __import__("pathlib").Path(__file__).resolve().parent.parent
 
@@ -48,25 +48,25 @@ def test_barycentric_of_points_off_the_plane_is_their_projection():
 
 @pytest.fixture(scope="module")
 def bulge(tmp_path_factory):
-    from orchestrator.coupling import BulgeScene
+    from orchestrator.stage import Stage
 
     case = load_case(ROOT / "cases" / "bulge.toml")
-    scene = BulgeScene(case, ROOT / "cases" / "bulge.toml", tmp_path_factory.mktemp("bulge"))
-    scene.initialise()
-    scene.solve_increments()
-    summary = scene.finalise()
-    return scene, summary
+    stage = Stage(case, ROOT / "cases" / "bulge.toml", tmp_path_factory.mktemp("bulge"))
+    summary = stage.run()
+    return stage.scene, summary
 
 
+@pytest.mark.slow
 def test_liggghts_triangle_ids_are_the_fem_triangles(bulge):
     """Every tube-wall contact point of LIGGGHTS lies in the FEM triangle of its id (in
     the wall LIGGGHTS had)."""
     scene, _ = bulge
-    w = scene.barycentric
+    w = scene.fem.barycentric
     assert len(w) > 100
     assert w.min() > -1e-6 and w.max() < 1 + 1e-6
 
 
+@pytest.mark.slow
 def test_bulge_matches_the_hoop_relation(bulge):
     _, summary = bulge
     assert summary["status"] == "ok" and summary["increments_done"] == 4

@@ -8,8 +8,10 @@ import tomllib
 import numpy as np
 import pytest
 
-from adapters.transfer import MM
+from adapters.fem import MM
 from orchestrator.case import parse_case
+
+pytestmark = [pytest.mark.slow]
 
 ROOT = __import__("pathlib").Path(__file__).resolve().parent.parent
 STEP_MM = 1.5       # stroke per increment
@@ -36,20 +38,21 @@ def small_elbow() -> dict:
 def run_elbow(out, symmetry: str):
     """The small elbow with ``symmetry``; the scene, its summary, the front plug's filler
     forces (points, forces) and the balls at the end, the forming force per increment."""
-    from orchestrator.coupling import ElbowScene
+    from orchestrator.stage import Stage
 
     data = small_elbow()
     data["symmetry"] = symmetry
-    scene = ElbowScene(parse_case(data), ROOT / "cases" / "elbow.toml", out)
-    scene.initialise()
+    stage = Stage(parse_case(data), ROOT / "cases" / "elbow.toml", out)
+    scene = stage.scene
+    stage.initialise()
     forces = []
     for k in (1, 2):
-        forces.append(scene.solve_increment(k, k * STEP_MM * MM)["piston_force"])
-        scene.increment_done(k)
+        forces.append(scene.increment(k, k * STEP_MM * MM)["piston_force"])
+        stage.increment_done(k)
     front = scene.walls.mesh == scene.dem.wall_index("front")
     plug = (scene.walls.point[front], -scene.walls.force[front])
     balls = scene.dem.positions()
-    summary = scene.finalise()
+    summary = stage.finalise()
     return scene, summary, out, plug, balls, forces
 
 
@@ -106,7 +109,7 @@ def test_the_tube_is_in_equilibrium_with_its_loads(elbow):
     """Punch (virtual work) + die + leading plug + particle and front-plug forces + the stiffness predictor's
     force sum to zero along the punch axis, to the Newton tolerance."""
     scene, *_ = elbow
-    tube = scene.tube
+    tube = scene.fem.tube
     terms = np.array([tube.forming_force(), tube.die_reaction()[0], tube.plug_reaction()[0],
                       tube.solid.point_forces.reshape(-1, 3)[:, 0].sum(), tube.foundation_force()[0]])
     assert np.abs(terms).max() > 10
@@ -117,18 +120,19 @@ def test_the_symmetry_check_sees_a_wall_moved_off_the_bend_plane(elbow):
     """The full model's asymmetry (a node against its mirror partner's image in z = 0):
     the wall shifted by t along z reads 2 t more, within what it read before (0.19 t
     measured: the random filler's dents), and the check calls the symmetry broken."""
-    from orchestrator.coupling import ASYMMETRY
+    from orchestrator.scenes.elbow import ASYMMETRY
 
     scene, *_ = elbow
-    t = scene.tube.setup.blank.thickness
-    u = scene.tube.solid.u.x.array
-    reference = scene.ring_points(scene.tube.wall.points())
-    assert np.abs(reference - reference[:, scene.mirror] * [1.0, 1.0, -1.0]).max() < 1e-6 * t   # gmsh: 5e-8 mm
-    before = scene.shape()["asymmetry_mm"]
+    t = scene.fem.thickness_mm
+    u = scene.fem.tube.solid.u.x.array
+    sections = scene.fem.sections
+    reference = sections.ring_points(scene.fem.tube.wall.points())
+    assert np.abs(reference - reference[:, sections.mirror] * [1.0, 1.0, -1.0]).max() < 1e-6 * t   # gmsh: 5e-8 mm
+    before = scene.fem.shape()["asymmetry_mm"]
     assert 0 < before < ASYMMETRY * t
     u.reshape(-1, 3)[:, 2] += t
     try:
-        after = scene.shape()["asymmetry_mm"]
+        after = scene.fem.shape()["asymmetry_mm"]
     finally:
         u.reshape(-1, 3)[:, 2] -= t
     assert abs(after - 2 * t) <= before
@@ -141,11 +145,12 @@ def test_the_front_plug_load_keeps_force_and_moment(elbow):
     """The filler's force on the front plug, as nodal forces on the front face (added
     to the wall forces): the face nodes carry its resultant and its moment."""
     scene, _, _, (point, force), _ = elbow
-    tube = scene.tube
+    tube = scene.fem.tube
     tube.loads[:] = 0
-    centre = scene.frames(scene.wall_points())[0][-1] / MM
+    centre = scene.fem.wall().frames()[0][-1]
+    scene.fem.add_plug_load(scene.walls, scene.dem.wall_index("front"), centre)
+    centre = centre / MM
     moment = np.cross(point / MM - centre, force).sum(axis=0)
-    tube.add_front_forces(centre, force.sum(axis=0), moment)
     f = tube.loads.reshape(-1, 3)
     x = tube.X + tube.solid.u.x.array.reshape(-1, 3)
     assert np.abs(force.sum(axis=0)).max() > 1
@@ -157,7 +162,7 @@ def test_the_balls_stay_in_the_bore(elbow):
     """After the sections carried the balls 3 mm down the die, every ball is inside the
     deformed tube: its centre within r_i − (radius − overlap) of the die centreline."""
     scene, *_, balls = elbow
-    d = scene.tube.setup.die.distance_numpy(balls / MM)
-    ri = scene.tube.setup.blank.inner_radius
+    d = scene.fem.setup.die.distance_numpy(balls / MM)
+    ri = scene.fem.setup.blank.inner_radius
     radius = scene.case.particles.diameter / 2 / MM
     assert d.max() < ri - 0.9 * radius

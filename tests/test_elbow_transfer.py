@@ -1,5 +1,5 @@
 """Elbow transfers as arrays (no solver): the balls carried with the tube's sections,
-the front plug's load on the face nodes, the die centreline. Units as in adapters.transfer."""
+the front plug's load on the face nodes, the die centreline. Units as in adapters.fem and fem.sections."""
 from __future__ import annotations
 
 import math
@@ -7,8 +7,9 @@ import math
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from adapters.transfer import ring_layout, section_frames, transport
-from fem.transfer import plug_loads
+from adapters.fem import carry as transport
+from fem.sections import ring_layout, section_frames
+from fem.wall import plug_loads
 from meshes.tube import Centreline
 
 

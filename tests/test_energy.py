@@ -113,6 +113,7 @@ def pushed_in_steps():
     return {n: push(n) for n in (2, 8)}
 
 
+@pytest.mark.slow
 def test_the_tubes_account_closes_as_its_steps_shrink(pushed_in_steps):
     """The FEM's work in (punch, loads, predictor) against its exact state energies and
     dissipations: the residual is the trapezoid rule's error, under 1 % of the punch
@@ -124,6 +125,7 @@ def test_the_tubes_account_closes_as_its_steps_shrink(pushed_in_steps):
     assert fine["plastic"] == pytest.approx(coarse["plastic"], rel=0.01)
 
 
+@pytest.mark.slow
 def test_the_die_friction_dissipation_is_mu_times_normal_force_times_slip(pushed_in_steps):
     """Over the last sub-step (slip since its start): ∫ μ p |s| dA against μ × the die's
     normal force × the punch's sub-step (the tube slides nearly as a whole behind the
@@ -159,3 +161,25 @@ def test_the_predictor_work_closes_the_account_of_a_linear_tube():
     assert e["elastic"] > 0
     assert abs(e["predictor_work"]) > 0.1 * e["elastic"]
     assert abs(e["residual"]) < 1e-6 * e["elastic"]
+
+
+@pytest.mark.slow
+def test_the_account_takes_the_tangential_stiffness_of_the_contact_model(tmp_path):
+    """A case that gives kn and no kt (kt = kn, orchestrator.contact): the elbow's account
+    divides the tangential springs' force by that kt, not by the case's missing value."""
+    import json
+    import tomllib
+
+    from tests.conftest import ROOT, cli, write_case
+
+    data = tomllib.loads((ROOT / "cases" / "elbow-small.toml").read_text())
+    del data["particles"]["kt"]
+    data["load"].update(stroke="1 mm", increments=1, relax_time="0.25 ms")
+    data["dem"].update(max_settle_time="1 ms")
+    data["fem"].update(around=24, along=10)
+    r = cli("run", write_case(tmp_path / "no-kt.toml", data), "--out", tmp_path / "out")
+    assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["model"]["kt_N_per_m"] == summary["model"]["kn_N_per_m"] == 2e5
+    assert summary["energy_balance"]["filler_elastic_change_J"] != 0
+    assert math.isfinite(summary["energy_balance"]["relative_residual"])

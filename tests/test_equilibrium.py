@@ -1,4 +1,4 @@
-"""The equilibrium kernel (orchestrator.equilibrium) against hand-computed answers.
+"""The equilibrium kernel (orchestrator.accelerator.equilibrium) against hand-computed answers.
 
 No solver is involved: networks are built from arrays. Units SI."""
 from __future__ import annotations
@@ -9,8 +9,8 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 from scipy.optimize import minimize
 
-from orchestrator.equilibrium import EquilibriumError, Settings, potential, solve
-from orchestrator.network import network_from_contacts
+from orchestrator.accelerator.equilibrium import EquilibriumError, Settings, potential, solve
+from orchestrator.accelerator.network import network_from_contacts
 
 KN, R, D0 = 1e5, 1e-3, 1e-6
 
@@ -261,7 +261,7 @@ def test_bad_input_is_refused():
 def test_factorisation_recycled_as_preconditioner():
     """A changed matrix (two springs of a chain softened: a rank-2 change) is solved by CG
     preconditioned with the old factorisation, without a new one, to the direct answer."""
-    from orchestrator.equilibrium import LinearSolver
+    from orchestrator.accelerator.equilibrium import LinearSolver
 
     n = 60
     k = np.ones(n + 1)

@@ -1,4 +1,4 @@
-"""``make extremes``' fast subset (orchestrator.extremes): three of its cases, each an
+"""``make extremes``' fast subset (orchestrator.studies.extremes): three of its cases, each an
 ordinary CLI run of the short elbow (8 mm in 4 increments). Every case completes with its
 energy-balance residual under the bound, or stops with a named cause; no NaN, no
 traceback. About 4 minutes."""
@@ -10,11 +10,13 @@ from pathlib import Path
 
 import pytest
 
-from orchestrator import extremes
 from orchestrator.case import Limits, load_case
-from orchestrator.coupling import ElbowScene, passed_limits
-from orchestrator.scenes import SceneError
+from orchestrator.scenes.elbow import ElbowScene, passed_limits
+from orchestrator.scenes.filler import SceneError
+from orchestrator.studies import extremes
 from tests.conftest import ROOT
+
+pytestmark = [pytest.mark.slow]
 
 SUBSET = ["default", "kn=2e4", "kn=2e7,fixed-timestep"]
 

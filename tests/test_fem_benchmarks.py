@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import pytest
 
-from fem import benchmarks
-from fem.validate import BENCHMARKS
+from orchestrator.studies import fem_benchmarks as benchmarks
+from orchestrator.studies.validate_fem import BENCHMARKS
 
 
 @pytest.mark.parametrize("name", BENCHMARKS)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fem.benchmarks import STAINLESS as STEEL, one_d_return_map, strain_cycle
+from orchestrator.studies.fem_benchmarks import STAINLESS as STEEL, one_d_return_map, strain_cycle
 from fem.material import State, Steel, tangent, update
 
 

@@ -1,4 +1,4 @@
-"""Point forces to nodal forces and the inner wall surface (fem.transfer) on a small P2 tube."""
+"""Point forces to nodal forces and the inner wall surface (fem.wall) on a small P2 tube."""
 from __future__ import annotations
 
 import math
@@ -11,7 +11,7 @@ dolfinx = pytest.importorskip("dolfinx")
 
 from dolfinx import fem  # noqa: E402
 
-from fem.transfer import InnerWall, nodal_forces  # noqa: E402
+from fem.wall import InnerWall, nodal_forces  # noqa: E402
 from meshes.blank import INNER, Blank, area, build  # noqa: E402
 
 BLANK = Blank(15, 0.3, 20, around=16, through=1, along=4)

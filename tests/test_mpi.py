@@ -10,6 +10,8 @@ import pytest
 
 from conftest import ROOT, mpirun
 
+pytestmark = [pytest.mark.mpi]
+
 
 @pytest.fixture(scope="module")
 def two_ranks():

@@ -7,10 +7,11 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from fem.plug import pose
-from fem.push_bend import push
 from meshes.tube import Centreline
+from orchestrator.studies.push_bend import push
 
 
 def test_the_plug_pose_follows_the_centreline_and_its_derivatives_are_the_difference_quotients():
@@ -26,6 +27,7 @@ def test_the_plug_pose_follows_the_centreline_and_its_derivatives_are_the_differ
         np.testing.assert_allclose((Q1 - Q) / h, dQ, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_the_leading_plug_turns_the_front_section_with_the_die():
     plugged = push(plug=3.0, stroke=1.5, step=0.5, say=lambda *a, **k: None)[-1]
     free = push(plug=0.0, stroke=1.5, step=0.5, say=lambda *a, **k: None)[-1]

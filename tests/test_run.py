@@ -35,11 +35,12 @@ def test_summary_has_the_promised_fields(serial_settle):
 
 def test_frictionless_case_models_no_rotations(tmp_path):
     from orchestrator.case import parse_case
-    from orchestrator.scenes import model_block
+    from orchestrator.summary import dem_model
 
     data = copy.deepcopy(SMALL_CASE)
     data["particles"].update(friction=0.0, wall_friction=0.0)
-    m = model_block(parse_case(data))
+    case = parse_case(data)
+    m = dem_model(case, case.contact_model)
     assert m["rotations"] is False and m["tangential_springs"].startswith("none")
 
 
@@ -58,6 +59,7 @@ def test_template_error_is_reported_with_liggghts_text(tmp_path):
     assert summary["status"] == "failed" and "ERROR" in summary["reason"]
 
 
+@pytest.mark.mpi
 def test_mpi_two_ranks_matches_serial(serial_settle, tmp_path):
     case, serial, _ = serial_settle
     r = mpirun(2, "-m", "orchestrator", "run", case, "--out", tmp_path / "out")

@@ -9,10 +9,12 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from adapters.dem import BALL, SYMMETRY_WALL, Dem, contact_properties, new_box
+from adapters.constants import SYMMETRY_WALL
+from adapters.dem import Dem, contact_properties, new_box
 from adapters.liggghts import Liggghts
 from meshes.tube import plane
 from orchestrator.case import parse_case
+from orchestrator.contact import ContactModel
 from tests.conftest import ROOT
 
 R, KN, RHO, MU = 1e-3, 2e5, 7300.0, 0.5
@@ -25,15 +27,13 @@ def scene(out, name: str, centres, walls: dict) -> Dem:
     lmp = Liggghts(MPI.COMM_WORLD, log=out / f"{name}.log", screen=out / f"{name}.screen")
     dem = Dem(lmp, wall_model="model hooke/stiffness tangential history", wall_keywords="limitForce on",
               workdir=out)
-    mass = RHO * 4 / 3 * math.pi * R ** 3
-    gamma = 2 * 0.3 * math.sqrt(2 * KN / mass)
+    c = ContactModel(KN, KN, MU, MU, RHO * 4 / 3 * math.pi * R ** 3, damping=0.3)
     dem.run_template("setup.in", processors="* * *", box=new_box(-0.01, 0.01, -0.01, 0.01, -0.01, 0.01),
-                     skin=2e-4, **contact_properties(KN, KN, gamma, gamma, MU, MU), timestep=1e-7,
+                     skin=2e-4, **contact_properties(c.kn, c.kt, c.gamma, c.gamma, MU, MU), timestep=1e-7,
                      gravity=0.0, thermo=10 ** 6)
     dem.define_pair_computes()
     dem.set_walls(walls)
-    lmp.commands("\n".join(f"create_atoms {BALL} single {p[0]!r} {p[1]!r} {p[2]!r} units box" for p in centres))
-    lmp.command(f"set group all diameter {2 * R!r} density {RHO!r}")
+    dem.add_balls(np.asarray(centres, float), 2 * R, RHO)
     return dem
 
 
@@ -91,10 +91,10 @@ def test_a_half_model_holds_half_the_filler():
 
 def test_the_accelerator_models_the_symmetry_plane_as_the_mirror_image():
     """Its network gives symmetry-plane contacts 2 kn, 2 kt and no friction, as LIGGGHTS."""
-    from orchestrator.accelerator import Material
-    from orchestrator.network import network_from_contacts
+    from orchestrator.accelerator.network import network_from_contacts
 
-    stiffness, friction = Material(KN, KN, 0.3, 0.2).walls(np.array([0, 3, 1, 3]), symmetry=3)
+    contact = ContactModel(KN, KN, 0.3, 0.2, mass=1e-5)
+    stiffness, friction = contact.walls(np.array([0, 3, 1, 3]), symmetry=3)
     np.testing.assert_array_equal(stiffness, [1, 2, 1, 2])
     np.testing.assert_array_equal(friction, [0.2, 0, 0.2, 0])
     x = np.array([[0.0, 0.0, 0.9 * R], [0.0, 0.0, 3 * R]])
@@ -103,4 +103,4 @@ def test_the_accelerator_models_the_symmetry_plane_as_the_mirror_image():
                                 KN, KN, 0.3, friction[:2], wall_stiffness=stiffness[:2])
     np.testing.assert_array_equal(net.kn, [KN, 2 * KN])
     np.testing.assert_array_equal(net.friction, [0.2, 0.0])
-    assert Material(KN, KN, 0.3, 0.2).walls(np.array([0, 3]), symmetry=None)[0].tolist() == [1, 1]
+    assert contact.walls(np.array([0, 3]), symmetry=None)[0].tolist() == [1, 1]

@@ -9,7 +9,7 @@ import tomllib
 import numpy as np
 
 from orchestrator.case import dump_case
-from orchestrator.tradeoff import COARSEST, REFERENCE, pareto, plan
+from orchestrator.studies.tradeoff import COARSEST, REFERENCE, pareto, plan
 from tests.conftest import SMALL_CASE, cli, write_case
 
 

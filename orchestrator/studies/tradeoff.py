@@ -14,16 +14,13 @@ forming (piston) force at full stroke (relative) and of the final shape (the elb
 largest ovality, absolute; the bulge's mean radial wall displacement, relative). It
 writes DIR/table.json, DIR/tradeoff.png (wall time against each error, the Pareto front
 joined) and prints the table. Each run is an ordinary ``orchestrator run`` in
-DIR/<label>/; a run already completed there from the same case text is reused, so a
-stopped sweep resumes where it stopped. Units: SI in the files, s and N in the table.
+DIR/<label>/ (:mod:`orchestrator.studies.runner`); a run already finished there from the
+same case text is reused, so a stopped sweep resumes where it stopped. Units: SI in the files, s and N in the table.
 """
 from __future__ import annotations
 
 import copy
 import json
-import subprocess
-import sys
-import time
 import tomllib
 from pathlib import Path
 
@@ -31,6 +28,7 @@ import numpy as np
 
 from orchestrator.case import CaseError, dump_case, parse_case
 from orchestrator.output import read_history, write_json
+from orchestrator.studies.runner import finished, run_case
 
 REFERENCE, COARSEST = "reference", "coarsest"
 
@@ -98,16 +96,8 @@ def row(label: str, settings: dict, folder: Path) -> dict:
             "shape_name": name, "shape": shape, "shape_relative": relative}
 
 
-def completed(folder: Path, text: str) -> bool:
-    """Whether ``folder`` holds a completed run of the case ``text``."""
-    summary, case = folder / "summary.json", folder / "case.toml"
-    if not (summary.is_file() and case.is_file() and case.read_text() == text):
-        return False
-    return json.loads(summary.read_text()).get("status") in ("ok", "completed")
-
-
 def sweep(case_path: Path, sweeps: dict[str, list], out: Path, fixed: dict | None = None, say=print) -> list[dict]:
-    """Run the plan (reusing completed runs) on the case with the ``fixed`` settings,
+    """Run the plan (reusing finished runs) on the case with the ``fixed`` settings,
     return the table's rows with errors."""
     base = with_settings(tomllib.loads(case_path.read_text()), fixed or {})
     runs = [(label, settings, dump_case(with_settings(base, settings))) for label, settings in plan(sweeps)]
@@ -122,20 +112,19 @@ def sweep(case_path: Path, sweeps: dict[str, list], out: Path, fixed: dict | Non
     rows = []
     for k, (label, settings, text) in enumerate(runs, 1):
         folder = out / label
-        if completed(folder, text):
-            say(f"[{k}/{len(runs)}] {label}: completed before, reused")
+        result = finished(folder, text)
+        if result is not None:
+            say(f"[{k}/{len(runs)}] {label}: "
+                + ("completed before, reused" if result["exit_code"] == 0 else f"failed before ({result['cause']})"))
         else:
-            folder.mkdir(parents=True, exist_ok=True)
-            (folder / "case.toml").write_text(text)
-            say(f"[{k}/{len(runs)}] {label}: running ({', '.join(f'{n} = {v}' for n, v in settings.items())})")
-            t = time.perf_counter()
-            code = subprocess.call([sys.executable, "-m", "orchestrator", "run", str(folder / "case.toml"),
-                                    "--out", str(folder)])
-            say(f"[{k}/{len(runs)}] {label}: exit {code} after {time.perf_counter() - t:.0f} s")
-            if code != 0:
-                if label == REFERENCE:
-                    raise RuntimeError(f"the reference run failed (exit {code}); see {folder}")
-                continue
+            say(f"[{k}/{len(runs)}] {label}: running ({', '.join(f'{n} = {v}' for n, v in settings.items())}; "
+                f"output in {folder / 'run.log'})")
+            result = run_case(folder, text)
+            say(f"[{k}/{len(runs)}] {label}: exit {result['exit_code']} after {result['elapsed_s']:.0f} s")
+        if result["exit_code"] != 0:
+            if label == REFERENCE:
+                raise RuntimeError(f"the reference run failed ({result['cause']}); see {folder}")
+            continue
         rows.append(row(label, settings, folder))
     for r in rows:
         r.update(errors(rows[0], r))

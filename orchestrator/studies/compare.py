@@ -9,8 +9,6 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import numpy as np
-
 from orchestrator.output import read_history, write_json
 
 
@@ -62,8 +60,3 @@ def compare(folders: list[Path], png: Path, table_path: Path | None = None) -> l
                                                    "forming_force_N": r["final_piston_force_N"],
                                                    "run": r["run"]} for r in rows})
     return rows
-
-
-def increment_times(history: dict) -> np.ndarray:
-    """Wall time of each increment (s): differences of the cumulative times."""
-    return np.diff(np.concatenate([[0.0], history["elapsed_s"]]))

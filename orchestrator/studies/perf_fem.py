@@ -1,4 +1,4 @@
-"""``make perf-fem``: time per Newton iteration of the tube model (run it serial and under
+"""``make perf-fem`` (``python3 -m orchestrator perf-fem``): time per Newton iteration of the tube model (run it serial and under
 ``mpirun -np N``; the numbers are side by side in runs/perf-fem/).
 
 The load is representative of a coupled increment: finite-strain J2 stainless, an
@@ -18,14 +18,13 @@ import ufl
 from mpi4py import MPI
 
 from fem.die import Die
-from fem.material import Steel
 from fem.tube import Tube, TubeSetup
 from meshes.blank import INNER, Blank
 from meshes.tube import Centreline
+from orchestrator.studies.fem_benchmarks import STAINLESS
 
 MESHES = {"elbow": Blank(15.0, 0.3, 110.0, around=64, along=72, half=True),
           "paper": Blank(15.0, 0.3, 190.0, around=64, along=600, half=True)}
-STAINLESS = Steel(young=200e3, poisson=0.3, yield_stress=230.0, strength=1200.0, exponent=0.4)
 
 
 def measure(name: str, iterations: int) -> dict:
@@ -44,7 +43,7 @@ def measure(name: str, iterations: int) -> dict:
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python3 -m fem.perf", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python3 -m orchestrator perf-fem", description=__doc__.splitlines()[0])
     ap.add_argument("--mesh", choices=list(MESHES), nargs="+", default=list(MESHES))
     ap.add_argument("--iterations", type=int, default=3)
     ap.add_argument("--out", type=Path, default=Path("runs/perf-fem"))

@@ -1,4 +1,4 @@
-"""``make push-bend``: the tube alone (no filler) pushed into the elbow die's bend, with and
+"""``make push-bend`` (``python3 -m orchestrator push-bend``): the tube alone (no filler) pushed into the elbow die's bend, with and
 without the leading plug: does the front section turn with the die?
 
 For each stroke it prints the front ring's rotation (the normal of its best-fit plane,
@@ -15,13 +15,14 @@ from pathlib import Path
 
 import numpy as np
 
-from adapters.transfer import ring_layout, section_frames
-from fem.benchmarks import STAINLESS
 from fem.die import Die
 from fem.material import choose_model
+from fem.sections import ring_layout, section_frames
 from fem.tube import Tube, TubeSetup
 from meshes.blank import Blank
 from meshes.tube import Centreline
+from orchestrator.output import write_json
+from orchestrator.studies.fem_benchmarks import STAINLESS
 
 
 def push(plug: float, stroke: float, step: float, length: float = 40.0, along: int = 14, bend_radius: float = 45.0,
@@ -62,9 +63,7 @@ def push(plug: float, stroke: float, step: float, length: float = 40.0, along: i
 
 
 def main(argv=None) -> int:
-    from orchestrator.output import write_json
-
-    ap = argparse.ArgumentParser(prog="python3 -m fem.push_bend", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python3 -m orchestrator push-bend", description=__doc__.splitlines()[0])
     ap.add_argument("--plugs", type=float, nargs="+", default=[0.0, 3.0], help="leading plug lengths (mm)")
     ap.add_argument("--stroke", type=float, default=2.0, help="mm")
     ap.add_argument("--step", type=float, default=0.5, help="mm")

@@ -23,9 +23,6 @@ from __future__ import annotations
 import json
 import math
 import re
-import subprocess
-import sys
-import time
 import tomllib
 from pathlib import Path
 
@@ -33,17 +30,17 @@ import numpy as np
 
 from orchestrator.case import CaseError, dump_case, parse_case
 from orchestrator.output import read_history, write_json
-from orchestrator.tradeoff import with_settings
+from orchestrator.studies.runner import ROOT, finished, run_case
+from orchestrator.studies.tradeoff import with_settings
 
-ROOT = Path(__file__).resolve().parent.parent
 BASE = ROOT / "cases" / "elbow-small.toml"
 FIXED = {"load.stroke": "8 mm", "load.increments": 4}
 TIME_LIMIT = 1800.0      # s per case
-BORE_MM = 29.4           # the base's bore: D 30 − 2 × t 0.3 mm
 
 
-def _diameter(ratio: float) -> str:
-    return f"{ratio * BORE_MM:.3f} mm"
+def _diameter(ratio: float, bore: float) -> str:
+    """A ball diameter of ``ratio`` × the bore ``bore`` (m), as the case writes it."""
+    return f"{ratio * bore * 1e3:.3f} mm"
 
 
 def _short(value: float) -> str:
@@ -58,8 +55,8 @@ def _stiffness(kn: float) -> dict:
 
 def cases(base: dict) -> list[tuple[str, dict]]:
     """(label, settings) of every case, the base first."""
-    kn = float(base["particles"]["kn"].split()[0])
-    timestep = parse_case(base).timestep
+    case = parse_case(base)
+    kn, timestep, bore = case.contact_model.kn, case.timestep, 2 * case.tube.bore_radius
     return [("default", {}),
             ("t/D=0.005", {"tube.wall_thickness": "0.15 mm"}),
             ("t/D=0.02", {"tube.wall_thickness": "0.6 mm"}),
@@ -67,14 +64,14 @@ def cases(base: dict) -> list[tuple[str, dict]]:
             ("R/D=3.0", {"tube.bend_radius": "90 mm"}),
             ("friction=0", {"particles.friction": 0.0, "particles.wall_friction": 0.0}),
             ("friction=0.3", {"particles.friction": 0.3, "particles.wall_friction": 0.3}),
-            ("d/bore=0.05", {"particles.diameter": _diameter(0.05)}),
-            ("d/bore=0.12", {"particles.diameter": _diameter(0.12)}),
+            ("d/bore=0.05", {"particles.diameter": _diameter(0.05, bore)}),
+            ("d/bore=0.12", {"particles.diameter": _diameter(0.12, bore)}),
             (f"kn={_short(kn / 10)}", _stiffness(kn / 10)),
             (f"kn={_short(kn * 100)}", _stiffness(kn * 100)),
             ("increment=8mm", {"load.increments": 1}),
             ("t/D=0.005,R/D=1.0", {"tube.wall_thickness": "0.15 mm", "tube.bend_radius": "30 mm"}),
             (f"kn={_short(kn * 100)},fixed-timestep", {**_stiffness(kn * 100), "dem.timestep": f"{timestep:.6g} s"}),
-            ("d/bore=0.03", {"particles.diameter": _diameter(0.03)})]     # the slowest (about 23,000 balls), last
+            ("d/bore=0.03", {"particles.diameter": _diameter(0.03, bore)})]     # the slowest (about 23,000 balls), last
 
 
 # Per column: (green up to, amber up to); above the second, red. The limits of the base's
@@ -134,37 +131,6 @@ def folder_name(label: str) -> str:
     return re.sub(r"[^A-Za-z0-9=.,-]", "_", label)
 
 
-def run_case(folder: Path, text: str, time_limit: float, say=print) -> dict:
-    """Run one case (or reuse its finished run): exit code, the cause if it stopped."""
-    marker = folder / "extremes.json"
-    if marker.is_file() and (folder / "case.toml").is_file() and (folder / "case.toml").read_text() == text:
-        return json.loads(marker.read_text())
-    folder.mkdir(parents=True, exist_ok=True)
-    (folder / "summary.json").unlink(missing_ok=True)
-    (folder / "case.toml").write_text(text)
-    t = time.perf_counter()
-    with open(folder / "run.log", "w") as log:
-        process = subprocess.Popen([sys.executable, "-m", "orchestrator", "run", str(folder / "case.toml"),
-                                    "--out", str(folder)], stdout=log, stderr=subprocess.STDOUT, cwd=ROOT)
-        try:
-            code = process.wait(timeout=time_limit)
-            cause = None
-        except subprocess.TimeoutExpired:
-            process.kill()
-            process.wait()
-            code, cause = None, f"time limit {time_limit:g} s exceeded"
-    if cause is None and code != 0:
-        summary = folder / "summary.json"
-        reason = json.loads(summary.read_text()).get("reason") if summary.is_file() else None
-        lines = [ln for ln in (folder / "run.log").read_text().splitlines() if ln.strip()]
-        lines = [ln.replace(f"{folder / 'case.toml'}: ", "") for ln in lines]
-        cause = reason or next((ln for ln in lines if "must be" in ln or "error" in ln.lower()),
-                               lines[-1] if lines else f"exit {code}")
-    result = {"exit_code": code, "cause": cause, "elapsed_s": time.perf_counter() - t}
-    write_json(marker, result)
-    return result
-
-
 def run_all(out: Path, only: list[str] | None = None, time_limit: float = TIME_LIMIT, say=print) -> list[dict]:
     """Every case (or those labelled ``only``), one after another; the table's rows."""
     base = with_settings(tomllib.loads(BASE.read_text()), FIXED)
@@ -180,7 +146,7 @@ def run_all(out: Path, only: list[str] | None = None, time_limit: float = TIME_L
         text = dump_case(data)
         folder = out / folder_name(label)
         say(f"[{k}/{len(plan)}] {label}: {', '.join(f'{n} = {v}' for n, v in settings.items()) or 'the base'}")
-        result = run_case(folder, text, time_limit, say)
+        result = finished(folder, text) or run_case(folder, text, time_limit)
         values = measures(folder, data)
         completed = result["exit_code"] == 0 and values.get("status") == "completed"
         row = {"label": label, "settings": settings, "run": str(folder), "completed": completed,

@@ -1,4 +1,5 @@
-"""Forces from the DEM onto the FEM, and the FEM's inner wall as a triangle surface for the DEM.
+"""The tube's inner wall: point forces onto the FEM's nodes, and the wall as a triangle
+surface (the surface the DEM's filler touches).
 
 Units: mm, N. Total Lagrangian: points are given in the reference configuration (the
 mesh geometry); the displacement u is a Function in V = VectorFunctionSpace(mesh,

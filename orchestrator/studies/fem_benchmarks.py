@@ -251,7 +251,7 @@ def die_contact(fine: bool = True, half: bool = True) -> dict:
 def force_transfer(fine: bool = True) -> dict:
     """Random point forces on and just off (0.05 mm into the bore) the inner wall:
     the assembled nodal forces carry the same Σ F and Σ X × F (relative error)."""
-    from fem.transfer import InnerWall, nodal_forces
+    from fem.wall import InnerWall, nodal_forces
 
     t0 = time.perf_counter()
     blank = Blank(D / 2, T, 60.0, around=64, along=60 if fine else 10)

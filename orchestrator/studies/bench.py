@@ -1,4 +1,4 @@
-"""``make bench-accel``: the equilibrium accelerator against tuned pure-LIGGGHTS relaxation.
+"""``make bench-accel`` (``python3 -m orchestrator bench-accel``): the equilibrium accelerator against tuned pure-LIGGGHTS relaxation.
 
 For each size N a ``compress`` packing (cases/compress.toml, tube lengthened to hold N
 balls) is prepared once by LIGGGHTS alone: fill, settle, the piston moved on at 0.5 m/s
@@ -40,9 +40,9 @@ import numpy as np
 from orchestrator.accelerator import Accelerator, static_ratio
 from orchestrator.case import parse_case
 from orchestrator.output import write_json
-from orchestrator.scenes import DemScene
+from orchestrator.scenes.compress import CompressScene
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parent.parent.parent
 BASE_CASE = ROOT / "cases" / "compress.toml"
 OUT = ROOT / "runs" / "bench-accel"
 PRE_FORCE = 200.0         # N, piston force of the prepared state
@@ -65,10 +65,9 @@ def case_for(n: int, damping: float, viscous: float, mode: str = "off", linear_s
     data = tomllib.loads(BASE_CASE.read_text())
     if friction is not None:
         data["particles"].update(friction=friction, wall_friction=friction)
-    p, tube = data["particles"], data["tube"]
-    d = 1.58e-3
-    bore = float(tube["outer_diameter"].split()[0]) * 1e-3 / 2 - float(tube["wall_thickness"].split()[0]) * 1e-3
-    length = n * math.pi * d ** 3 / 6 / (p["fill_fraction"] * math.pi * bore ** 2)
+    base = parse_case(data)
+    d, bore = base.particles.diameter, base.tube.bore_radius
+    length = n * math.pi * d ** 3 / 6 / (base.particles.fill_fraction * math.pi * bore ** 2)
     data = copy.deepcopy(data)
     data["tube"]["straight_length"] = f"{length * 1e3:.4f} mm"
     data["load"]["stroke"] = f"{0.1 * length * 1e3:.4f} mm"   # unused: prepare() moves the piston itself
@@ -87,7 +86,7 @@ def prepare(n: int, out: Path, say, friction: float | None = None) -> dict:
     say(f"preparing N = {n} (LIGGGHTS only, cached in {path})")
     data = case_for(n, 0.5, 300.0, friction=friction)
     data["load"]["piston_speed"] = "0.5 m/s"
-    scene = DemScene(parse_case(data), BASE_CASE, out / f"prepare-{n}")
+    scene = CompressScene(parse_case(data), BASE_CASE, out / f"prepare-{n}")
     scene.initialise()
     # The piston travels to the settled top, then on at the preparation speed, its force
     # read every RAMP_STEP, until it carries PRE_FORCE while moving (a tall column is still
@@ -104,9 +103,9 @@ def prepare(n: int, out: Path, say, friction: float | None = None) -> dict:
         factor = APPROACH if force < 0.01 * PRE_FORCE else 1.0
         scene.move_piston(factor * RAMP_STEP, factor * speed)
         at -= factor * RAMP_STEP
-        force = scene.dem.wall_force("piston", scene.measure()["walls"])[0]
+        force = scene.piston_force(scene.measure()["walls"])
         say(f"prepare N = {n}: piston at {at * 1e3:.3f} mm, force {force:.4g} N (moving)")
-    force = scene.dem.wall_force("piston", scene.settle("prepare", min_time=scene.case.load.relax_time)["walls"])[0]
+    force = scene.piston_force(scene.settle("prepare", min_time=scene.case.load.relax_time)["walls"])
     say(f"prepare N = {n}: piston at {at * 1e3:.3f} mm, force {force:.4g} N (settled)")
     stiffness, step, touched = None, PRE_STEP / 2, False
     while not PRE_FORCE <= force <= 2 * PRE_FORCE:
@@ -131,7 +130,7 @@ def prepare(n: int, out: Path, say, friction: float | None = None) -> dict:
         scene.move_piston(step)
         at -= step
         state = scene.measure() if not touching else scene.settle("prepare", min_time=scene.case.load.relax_time)
-        force = scene.dem.wall_force("piston", state["walls"])[0]
+        force = scene.piston_force(state["walls"])
         stiffness = (force - before) / step if touching else None
         say(f"prepare N = {n}: piston at {at * 1e3:.3f} mm, force {force:.4g} N")
     # Then relaxed by LIGGGHTS to PRE_RATIO at rest, so that the increment is the only load.
@@ -142,7 +141,7 @@ def prepare(n: int, out: Path, say, friction: float | None = None) -> dict:
     say(f"prepare N = {n}: relaxed to ratio {ratio:.2e} at rest")
     state = {"x": scene.dem.positions(), "piston_at": np.array(at), "ratio": np.array(ratio),
              "diameter": np.array(scene.case.particles.diameter)}
-    scene.dem.lmp.close()
+    scene.close()
     np.savez(path, **state)
     return state
 
@@ -156,15 +155,13 @@ class Run:
                  mode: str = "off", linear_solver: str = "direct", friction: float | None = None,
                  geometric: bool = False):
         self.n, self.method = n, method
-        self.scene = DemScene(parse_case(case_for(n, damping, viscous, mode, linear_solver, friction, geometric)),
-                              BASE_CASE, out / f"{method}-{n}")
-        self.scene.open(float(state["piston_at"]))
-        self.scene.place(state["x"], float(state["diameter"]))
+        self.scene = CompressScene(parse_case(case_for(n, damping, viscous, mode, linear_solver, friction, geometric)),
+                                   BASE_CASE, out / f"{method}-{n}")
+        self.scene.start_from(state["x"], float(state["diameter"]), float(state["piston_at"]))
         ratio, _, pairs, walls = static_ratio(self.scene.dem)
         self.mean_overlap = float(pairs.overlap.mean())
         self.increment = INCREMENT * self.mean_overlap
-        moved = self.scene.write_walls(float(state["piston_at"]) - self.increment)
-        self.scene.dem.swap_mesh("piston", moved["piston"])
+        self.scene.set_piston(float(state["piston_at"]) - self.increment)
         self.trace: list[tuple[float, float]] = []
         self.snapshots: dict[float, dict] = {}
         self.final: dict | None = None
@@ -172,7 +169,7 @@ class Run:
     def snapshot(self, pairs, walls) -> dict:
         keys = np.stack([np.minimum(pairs.i, pairs.j), np.maximum(pairs.i, pairs.j)], 1)
         return {"keys": keys, "fn": np.linalg.norm(pairs.force_normal, axis=1),
-                "piston": float(self.scene.dem.wall_force("piston", walls)[0])}
+                "piston": float(self.scene.piston_force(walls))}
 
     def observe(self, t: float, ratio: float, pairs, walls):
         self.trace.append((t, ratio))
@@ -208,7 +205,7 @@ class Run:
         self.stages = acc.stages
 
     def close(self):
-        self.scene.dem.lmp.close()
+        self.scene.close()
 
 
 def force_error(a: dict, ref: dict) -> tuple[float, float]:
@@ -246,7 +243,7 @@ def sweep(n: int, state: dict, budget: float, out: Path, say, friction) -> tuple
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python3 -m orchestrator.bench", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python3 -m orchestrator bench-accel", description=__doc__.splitlines()[0])
     ap.add_argument("--sizes", type=int, nargs="+", default=[2000, 10000, 40000])
     ap.add_argument("--budget", type=float, default=120.0, help="wall-time limit per method and size (s)")
     ap.add_argument("--sweep-budget", type=float, default=30.0, help="limit per sweep setting (s)")

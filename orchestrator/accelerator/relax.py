@@ -7,7 +7,7 @@ One relaxation (:meth:`Accelerator.relax`) alternates
 2. once no contact was created or broken over ``window`` steps (the paper's trigger;
    ``trigger_fraction`` > 0 tolerates that share of the contacts changing per check),
    *solves*: velocities zeroed, contacts pulled (``run 0``), the incremental potential
-   minimised (:mod:`orchestrator.equilibrium`, eq. 3.2 or 3.1; with ``geometric`` the
+   minimised (:mod:`orchestrator.accelerator.equilibrium`, eq. 3.2 or 3.1; with ``geometric`` the
    exact pair geometry first, then the paper's linearised network), positions pushed
    back, and LIGGGHTS' own recomputed forces (another ``run 0``) give the unbalanced
    ratio. A push LIGGGHTS finds no better is undone. Solves repeat until the ratio is
@@ -33,19 +33,23 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import numpy as np
 
-from adapters.dem import SYMMETRY_STIFFNESS, SYMMETRY_WALL, Dem, PairContacts, WallContacts, unbalanced_ratio
-from orchestrator.equilibrium import EquilibriumError, LinearSolver, Settings, Solution, solve
-from orchestrator.network import Network, network_from_contacts
+from adapters.constants import SYMMETRY_WALL
+from adapters.dem import Dem, PairContacts, WallContacts, unbalanced_ratio
+from orchestrator.accelerator.equilibrium import EquilibriumError, LinearSolver, Settings, Solution, solve
+from orchestrator.accelerator.network import Network, network_from_contacts
+from orchestrator.case import AcceleratorSettings
+from orchestrator.contact import ContactModel
 
 CHECKS = 4            # contact-set comparisons per trigger window
 INERTIA = 0.4         # solid sphere: I = 0.4 m R²
 NAN = float("nan")
 NEAR_SKIN = 0.1       # open pairs closer than this·R join the network, so the solve can close them
 GEOMETRIC_NEWTON = 6  # Newton steps allowed with the exact geometry before the linear network is tried
+MAX_STEP = 0.1        # a ball the solve would move more than this·R in a Newton step is held
 # Every stage row has these fields (a dynamics check leaves the solver's at their defaults).
 STAGE_FIELDS = {"kind": "", "status": "", "message": "", "steps": 0, "contacts": 0,
                 "ratio_before": NAN, "ratio_after": NAN, "ratio_pushed": NAN, "network_changed": False,
@@ -55,35 +59,6 @@ STAGE_FIELDS = {"kind": "", "status": "", "message": "", "steps": 0, "contacts":
                 "open_contacts": 0, "solve_time_s": 0.0, "factor_time_s": 0.0, "pull_time_s": 0.0,
                 "verify_time_s": 0.0, "factor_memory_mb": 0,
                 "model_ratio": NAN, "max_move_m": 0.0, "wall_time_s": 0.0, "elapsed_s": 0.0}
-
-
-@dataclass
-class Material:
-    kn: float
-    kt: float
-    friction: float
-    wall_friction: float
-
-    def walls(self, mesh: np.ndarray, symmetry: int | None) -> tuple[np.ndarray, np.ndarray]:
-        """Stiffness factor and friction of wall contacts on meshes ``mesh`` (k,), where
-        mesh ``symmetry`` (None: none) is a half model's symmetry plane: the ball's
-        mirror image, SYMMETRY_STIFFNESS × kn and kt, frictionless (as LIGGGHTS has it,
-        adapters.dem.contact_properties)."""
-        on = mesh == (-1 if symmetry is None else symmetry)
-        return np.where(on, SYMMETRY_STIFFNESS, 1.0), np.where(on, 0.0, self.wall_friction)
-
-
-@dataclass
-class AcceleratorSettings:
-    mode: str = "eq3.2"               # "eq3.2" (normal springs, translations) or "eq3.1"
-    tolerance: float = 1e-4           # target unbalanced ratio in LIGGGHTS
-    window: int = 200                 # LIGGGHTS steps with an unchanged contact set before a solve
-    trigger_fraction: float = 0.0     # contacts created or broken per check still counted as unchanged
-    max_pushes: int = 8               # solves in a row without dynamics in between
-    linear_solver: str = "direct"
-    write_history: bool = True        # eq. 3.1: write the tangential increments into LIGGGHTS
-    geometric: bool = True            # exact pair geometry first (False: the paper's linear network only)
-    max_step: float = 0.1             # a ball the solve would move more than this·R in a step is held
 
 
 @dataclass
@@ -132,16 +107,13 @@ def static_ratio(dem: Dem) -> tuple[float, frozenset, PairContacts, WallContacts
 
 
 class Accelerator:
-    """Relaxation of a LIGGGHTS packing, accelerated by static solves.
+    """Relaxation of a LIGGGHTS packing with the contact model ``contact``, accelerated by
+    static solves as the case's ``settings`` (its [accelerator] section) say.
+    ``modes(x, rotations)`` returns the container's rigid modes (k, dofs), or None."""
 
-    ``quiet`` and ``loud`` are LIGGGHTS commands that switch the contact damping (and any
-    ``fix viscous``) off and back on, for eq. 3.1's history step. ``modes(x, rotations)``
-    returns the container's rigid modes (k, dofs), or None."""
-
-    def __init__(self, dem: Dem, material: Material, settings: AcceleratorSettings, timestep: float,
-                 quiet: str = "", loud: str = "", say=print, modes=None):
-        self.dem, self.material, self.settings, self.modes = dem, material, settings, modes
-        self.timestep, self.quiet, self.loud, self.say = timestep, quiet, loud, say
+    def __init__(self, dem: Dem, contact: ContactModel, settings: AcceleratorSettings, say=print, modes=None):
+        self.dem, self.contact, self.settings, self.modes = dem, contact, settings, modes
+        self.timestep, self.say = contact.timestep, say
         self.stages: list[dict] = []     # one row per dynamics check or solve
         self.observer = None             # observer(row, pairs, walls) after every stage
         self.last = None                 # contact lists of the last measure()
@@ -151,7 +123,7 @@ class Accelerator:
     # --- one solve -----------------------------------------------------------------
 
     def pull(self) -> Pulled:
-        dem, mat = self.dem, self.material
+        dem, mat = self.dem, self.contact
         n = dem.lmp.natoms
         dem.set_velocities(np.zeros((n, 3)))
         dem.set_angular_velocities(np.zeros((n, 3)))
@@ -198,11 +170,12 @@ class Accelerator:
             return
         mass = dem.masses()[:, None]
         inertia = INERTIA * mass * state.network.radius[:, None] ** 2
-        dem.lmp.commands(self.quiet)
+        c = self.contact
+        dem.set_damping(0.0, 0.0, 0.0)
         dem.set_velocities(sol.du / dt - 0.5 * dt * state.force / mass)
         dem.set_angular_velocities(sol.dtheta / dt - 0.5 * dt * state.torque / inertia)
         dem.run(1)
-        dem.lmp.commands(self.loud)
+        dem.set_damping(c.gamma, c.gamma_wall, c.drag)
         n = dem.lmp.natoms
         dem.set_velocities(np.zeros((n, 3)))
         dem.set_angular_velocities(np.zeros((n, 3)))
@@ -237,7 +210,7 @@ class Accelerator:
         try:
             sol = solve(state.network, state.force, state.torque,
                         Settings(rotations=s.mode == "eq3.1", linear_solver=s.linear_solver,
-                                 geometric=geometric, max_step=s.max_step,
+                                 geometric=geometric, max_step=MAX_STEP,
                                  max_newton=GEOMETRIC_NEWTON if geometric else Settings.max_newton),
                         self.rigid_modes(state), self.linear)
         except EquilibriumError as e:
@@ -321,5 +294,6 @@ class Accelerator:
 
     def settings_block(self) -> dict:
         s = self.settings
-        return {**asdict(s), "trigger": f"at most {s.trigger_fraction:g} of the contacts created or broken per "
-                f"check, over {s.window} LIGGGHTS steps (checked every {max(1, s.window // CHECKS)} steps)"}
+        return {**s.dict(), "max_step": MAX_STEP,
+                "trigger": f"at most {s.trigger_fraction:g} of the contacts created or broken per check, over "
+                           f"{s.window} LIGGGHTS steps (checked every {max(1, s.window // CHECKS)} steps)"}

@@ -1,4 +1,4 @@
-"""``make validate-fem``: the tube model's benchmarks against analytic solutions.
+"""``make validate-fem`` (``python3 -m orchestrator validate-fem``): the tube model's benchmarks against analytic solutions.
 
 Writes runs/validate-fem/results.json as {"benchmarks": [{"name", "error", "tolerance",
 "dofs", "time_s", ...}]} and prints a table. ``--coarse`` runs the meshes of the tests.
@@ -9,7 +9,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from fem import benchmarks
+from orchestrator.studies import fem_benchmarks as benchmarks
 from orchestrator.output import write_json
 
 BENCHMARKS = ["pressurised_cylinder", "cantilever_tube", "pinched_ring", "uniaxial_hardening", "plastic_moment",
@@ -17,7 +17,7 @@ BENCHMARKS = ["pressurised_cylinder", "cantilever_tube", "pinched_ring", "uniaxi
 
 
 def main(argv=None) -> int:
-    ap = argparse.ArgumentParser(prog="python3 -m fem.validate", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python3 -m orchestrator validate-fem", description=__doc__.splitlines()[0])
     ap.add_argument("--out", type=Path, default=Path("runs/validate-fem"))
     ap.add_argument("--coarse", action="store_true", help="the faster meshes of make test")
     ap.add_argument("--only", nargs="+", choices=BENCHMARKS, default=BENCHMARKS)

@@ -1,0 +1,91 @@
+"""The filler's contact model, derived once from the case: the one place that turns the
+case into kn, kt, damping, friction and the time step. LIGGGHTS' properties
+(:func:`adapters.dem.contact_properties`), the accelerator and the energy account all
+read this object. Units: SI (N/m, kg, s, 1/s).
+
+Linear spring–dashpot contacts (LIGGGHTS ``hooke/stiffness``). Damping: the normal
+dashpot is ``damping`` × critical for the pair (reduced mass m/2) and for a ball on a
+wall (mass m); ``viscous`` is a global drag F = −c m v (LIGGGHTS ``fix viscous``).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from adapters.constants import SYMMETRY_STIFFNESS
+
+
+def hertz_stiffness(young: float, poisson: float, diameter: float, mass: float, velocity: float) -> tuple[float, float]:
+    """(kn, kt) N/m of equal balls from E (Pa) and ν: Hertz linearised at the impact
+    velocity ``velocity`` (m/s), kn = 16/15 √R* E* (15 m* V² / (16 √R* E*))^(1/5), and
+    kt = kn·2(1−ν)/(2−ν)."""
+    r_eff, m_eff = diameter / 4, mass / 2
+    e_eff = young / (2 * (1 - poisson ** 2))
+    kn = 16 / 15 * math.sqrt(r_eff) * e_eff * (
+        15 * m_eff * velocity ** 2 / (16 * math.sqrt(r_eff) * e_eff)) ** 0.2
+    return kn, kn * 2 * (1 - poisson) / (2 - poisson)
+
+
+def critical_timestep(mass: float, kn: float, kt: float, frictional: bool) -> float:
+    """sqrt(m / k) (s): Verlet's limit for the stiffest mode of a chain of balls, with
+    k = max(kn, 2.5 kt) where tangential springs act (the rotational mode of a sheared
+    ball), else k = kn."""
+    return math.sqrt(mass / (max(kn, 2.5 * kt) if frictional else kn))
+
+
+@dataclass(frozen=True)
+class ContactModel:
+    """Ball–ball and ball–wall contacts of one filler (walls take the balls' stiffness)."""
+    kn: float                 # N/m
+    kt: float                 # N/m (kn where the case gives none)
+    friction: float           # ball–ball Coulomb coefficient
+    wall_friction: float      # ball–wall Coulomb coefficient
+    mass: float               # kg, one ball
+    damping: float = 0.0      # normal dashpot, fraction of critical
+    viscous: float = 0.0      # 1/s, global drag rate c
+    timestep: float = 0.0     # s, the DEM time step
+
+    @classmethod
+    def from_sections(cls, p, dem) -> "ContactModel":
+        """The model of a case's ``particles`` and ``dem`` sections (:mod:`orchestrator.case`)."""
+        if p.kn is not None:
+            kn, kt = p.kn, p.kt if p.kt is not None else p.kn
+        else:
+            kn, kt = hertz_stiffness(p.youngs_modulus, p.poisson_ratio, p.diameter, p.mass, p.characteristic_velocity)
+        frictional = p.friction > 0 or p.wall_friction > 0
+        step = dem.timestep if dem.timestep is not None else \
+            dem.timestep_fraction * critical_timestep(p.mass, kn, kt, frictional)
+        return cls(kn, kt, p.friction, p.wall_friction, p.mass, dem.damping, dem.viscous_damping, step)
+
+    @property
+    def frictional(self) -> bool:
+        """Friction anywhere: tangential springs and rotations are then modelled."""
+        return self.friction > 0 or self.wall_friction > 0
+
+    @property
+    def critical_timestep(self) -> float:
+        return critical_timestep(self.mass, self.kn, self.kt, self.frictional)
+
+    @property
+    def gamma(self) -> float:
+        """Normal damping between balls (1/s, LIGGGHTS' gamman): 2 ζ √(kn / (m/2))."""
+        return 2 * self.damping * math.sqrt(2 * self.kn / self.mass)
+
+    @property
+    def gamma_wall(self) -> float:
+        """Normal damping of a ball on a wall (1/s): 2 ζ √(kn / m)."""
+        return 2 * self.damping * math.sqrt(self.kn / self.mass)
+
+    @property
+    def drag(self) -> float:
+        """``fix viscous``' coefficient c·m (kg/s); 0 without it."""
+        return self.viscous * self.mass
+
+    def walls(self, mesh: np.ndarray, symmetry: int | None) -> tuple[np.ndarray, np.ndarray]:
+        """Stiffness factor and friction of wall contacts on meshes ``mesh`` (k,), where
+        mesh ``symmetry`` (None: none) is a half model's symmetry plane: the ball's mirror
+        image, SYMMETRY_STIFFNESS × kn and kt, frictionless."""
+        on = mesh == (-1 if symmetry is None else symmetry)
+        return np.where(on, SYMMETRY_STIFFNESS, 1.0), np.where(on, 0.0, self.wall_friction)

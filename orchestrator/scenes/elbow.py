@@ -1,0 +1,354 @@
+"""The ``elbow`` scene: push-bending. The blank lies in the die's entry straight, its
+front end at the start of the bend; the punch pushes its rear end along +x by the
+stroke. The filler is closed in by two rigid plugs: the punch face at the rear end and a
+plug fixed to the front end (its filler force goes to the front face's nodes as a rigid
+plug's would: same resultant and moment, :func:`fem.wall.plug_loads`).
+
+One increment, the staggered scheme of the paper's section 4: the FEM with the filler
+forces of the previous DEM state → the balls carried with the tube's sections while
+LIGGGHTS' walls follow the new FEM wall in steps of at most load.follow_fraction ball
+diameters → LIGGGHTS relaxes (with the accelerator if asked) → the filler forces for the
+next increment. Forming force = the FEM punch force on the tube + the filler's force on
+the punch face. Units: SI (the FEM's shape measures in mm, as named).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import fields
+from pathlib import Path
+
+import numpy as np
+
+from adapters.dem import WallContacts
+from adapters.fem import MM, WallShape, carry
+from meshes.tube import TriMesh, disc
+from orchestrator import summary
+from orchestrator.energy import Account, contact_energy, kinetic_energy
+from orchestrator.scenes.coupled import Coupled
+from orchestrator.scenes.filler import FillerScene, SceneError
+
+PRECOMPRESS_STEPS = 20
+ASYMMETRY = 0.5         # x wall thickness: a full model's wall further from its mirror image broke the symmetry
+
+
+def passed_limits(limits, thickness_mm: float, row: dict) -> list[tuple[str, str]]:
+    """The case's [limits] (orchestrator.case.Limits) that an elbow history row passes:
+    (name, cause) pairs, the wall thickness in mm."""
+    at = f"at stroke {row['stroke'] * 1e3:.3g} mm"
+    energy = row["energy_relative_residual"]
+    checks = [
+        ("wrinkle", row["wrinkle_mm"] > limits.wrinkle * thickness_mm,
+         f"wrinkling onset {at}: wrinkle indicator {row['wrinkle_mm']:.3g} mm > limits.wrinkle "
+         f"{limits.wrinkle:g} x t"),
+        ("die_penetration", row["max_die_penetration_mm"] > limits.die_penetration * thickness_mm,
+         f"die penetration above tolerance {at}: {row['max_die_penetration_mm']:.3g} mm > "
+         f"limits.die_penetration {limits.die_penetration:g} x t"),
+        ("energy_residual", not abs(energy) <= limits.energy_residual,
+         f"energy balance residual above bound {at}: {100 * energy:.3g} % of the punch work > "
+         f"limits.energy_residual {100 * limits.energy_residual:g} %")]
+    return [(name, cause) for name, passed, cause in checks if passed]
+
+
+class ElbowScene(Coupled, FillerScene):
+    """Push-bending of the filled blank through the die (the module docstring)."""
+
+    plugs = None
+    plug_offset = 0.0     # m: the punch face this far into the tube from its rear end
+    follow_updates = 0    # wall updates so far
+    precompression = None
+    account: Account | None = None
+    limits_passed: dict = {}   # limits.warn_only: name → the cause at its first passage (replaced, never mutated)
+    walls: WallContacts        # the wall contacts of the last relaxed DEM state: the next increment's loads
+
+    def open(self, point=None):
+        """The tube, the walls on its inner wall and LIGGGHTS."""
+        self.open_tube(point)
+        self.open_dem(self.write_walls(), point)
+
+    def reopen(self, point):
+        self.open(point)
+
+    def domain(self) -> tuple[float, ...]:
+        """LIGGGHTS' box: around the die's bore from the blank's rear end to where the
+        front end is at full stroke (m)."""
+        tube, p = self.case.tube, self.case.particles
+        axis = self.fem.axis(np.linspace(0.0, tube.straight_length + self.case.load.stroke, 400))
+        margin = tube.outer_diameter / 2 + 2 * p.diameter
+        lo, hi = axis.min(axis=0) - margin, axis.max(axis=0) + margin
+        return lo[0], hi[0], lo[1], hi[1], lo[2], hi[2]
+
+    def write_walls(self, shape: WallShape | None = None) -> dict[str, Path]:
+        """The FEM inner wall (``shape``, default now) and the two plugs: discs at the end
+        rings' centres, across their sections."""
+        shape = self.fem.wall() if shape is None else shape
+        half = self.case.half
+        if self.plugs is None:
+            n, ri = self.case.tube.wall_segments, self.case.tube.bore_radius
+            self.plugs = disc(ri, [0, 0, 0], [1, 0, 0], n, half), disc(ri, [0, 0, 0], [-1, 0, 0], n, half)
+        c, R = shape.frames()
+        return self.write_meshes({
+            "tube": shape.mesh(),
+            "punch": TriMesh(c[0] + self.plug_offset * R[0][:, 0] + self.plugs[0].points @ R[0].T,
+                             self.plugs[0].triangles),
+            "front": TriMesh(c[-1] + self.plugs[1].points @ R[-1].T, self.plugs[1].triangles)})
+
+    # --- start ------------------------------------------------------------------------
+
+    def start(self):
+        """Fill and settle, press the filler, load the tube with it; the energy account
+        starts from that state."""
+        self.open()
+        self.fill()
+        self.settle("settle")
+        self.precompress()
+        state = self.measure()
+        self.walls = state["walls"]
+        self.load_filler(self.walls)
+        if self.precompression is not None:
+            state = self.preload_tube()
+            self.precompression["tube_preloaded"] = True
+        self.account = Account(filler_initial=self.filler_energy(state)[0], punch_face_force=self.punch_push(self.walls),
+                               tube_initial=self.tube_energy())
+        self.say(f"elbow: {self.dem.lmp.natoms} balls, FEM {self.fem.dofs} dofs, filler weight "
+                 f"{self.filler_weight():.3g} N (gravity {'on' if self.case.dem.gravity > 0 else 'off'})")
+
+    def precompress(self):
+        """Push the punch face into the tube until the filler's axial stress on it is
+        load.filler_pressure (±5 %), as the filler is pressed before bending. Steps on
+        the measured stiffness of the column, each at most load.follow_fraction ball
+        diameters per wall update, then a settle."""
+        load, p = self.case.load, self.case.particles
+        target = load.filler_pressure * math.pi * self.case.tube.bore_radius ** 2
+        if target <= 0:
+            return
+        force, stiffness = self.punch_push(self.measure()["walls"]), None
+        for _ in range(PRECOMPRESS_STEPS):
+            if abs(force - target) <= 0.05 * target:
+                break
+            step = 0.5 * p.diameter if stiffness is None else (target - force) / stiffness
+            step = float(np.clip(step, -0.5 * p.diameter, 0.5 * p.diameter))
+            moves = max(1, math.ceil(abs(step) / (load.follow_fraction * p.diameter)))
+            for _ in range(moves):
+                self.plug_offset += step / moves
+                self.dem.set_walls(self.write_walls())
+                self.dem.run(load.follow_steps)
+            new = self.punch_push(self.settle("precompress")["walls"])
+            if new > force and force > 0:
+                stiffness = (new - force) / step
+            force = new
+            self.say(f"precompress: punch face {self.plug_offset * 1e3:.3f} mm into the tube, filler force "
+                     f"{force:.4g} N (target {target:.4g} N)")
+        self.precompression = {"offset_m": self.plug_offset, "force_N": force, "target_N": target}
+
+    def preload_tube(self) -> dict:
+        """The pressed filler's forces on the tube before the punch moves (an FEM step at
+        stroke 0), the balls carried with the wall and relaxed again: the state bending
+        starts from, so that the first increment's loads do not rise from nothing."""
+        before = self.fem.wall()
+        self.advance_tube(None, time.perf_counter())
+        self.follow_tube(before, self.fem.wall())
+        state = self.settle("precompress: the tube under the filler")
+        self.walls = state["walls"]
+        self.load_filler(self.walls)
+        return state
+
+    def punch_push(self, walls) -> float:
+        """The punch face's force on the filler along the punch axis (N, whole tube)."""
+        return -self.whole(self.dem.wall_force("punch", walls))[0]
+
+    def filler_weight(self) -> float:
+        p = self.case.particles
+        return self.case.mirror * self.dem.lmp.natoms * p.mass * 9.81
+
+    # --- one increment ----------------------------------------------------------------
+
+    def increment(self, k: int, stroke: float) -> dict:
+        """Increment k to the punch stroke ``stroke`` (m), in the order of the module
+        docstring; the relaxed state checked, the limits too."""
+        self.inject_solver_faults(k)
+        before, u, start = self.fem.wall(), self.fem.displacement(), self.fem.stroke
+        fem = self.advance_tube(stroke, time.perf_counter())
+        self.follow_tube(before, self.fem.wall())
+        state = self.relax(f"increment {k} (stroke {stroke * 1e3:.4g} mm)")
+        self.walls = state["walls"]
+        fem["forces"] = self.load_filler(self.walls)
+        self.account.step(start, stroke, self.punch_push(self.walls), self.case.mirror * self.fem.filler_work(u))
+        self.record_tube(k, fem)
+        row = self.record(k, stroke, state, fem)
+        self.check_limits(row)
+        return row
+
+    def follow_tube(self, before: WallShape, after: WallShape):
+        """Carry the balls with the tube's sections from the wall ``before`` to ``after``,
+        in steps of at most load.follow_fraction ball diameters, LIGGGHTS' walls moved with
+        them and load.follow_steps time steps after each."""
+        load, d = self.case.load, self.case.particles.diameter
+        x = self.dem.positions()
+        frames = before.frames()
+        move = np.linalg.norm(carry(x, frames, after.frames()) - x, axis=1).max()
+        steps = max(1, math.ceil(move / (load.follow_fraction * d)))
+        for j in range(1, steps + 1):
+            shape = before.towards(after, j / steps)
+            new = shape.frames()
+            self.dem.set_positions(carry(self.dem.positions(), frames, new))
+            self.dem.set_velocities(np.zeros_like(x))
+            self.dem.set_walls(self.write_walls(shape))
+            self.dem.run(load.follow_steps)
+            frames = new
+        self.follow_updates += steps
+
+    def load_filler(self, walls: WallContacts) -> np.ndarray:
+        """The filler forces of a relaxed DEM state onto the FEM, the loads of the next
+        increment: the tube wall's contacts onto its nodes, the front plug's onto the
+        front face. Returns the wall contact forces (k, 3) N."""
+        force = self.fem.set_wall_loads(walls, self.dem.wall_index("tube"))
+        self.fem.add_plug_load(walls, self.dem.wall_index("front"), self.fem.wall().frames()[0][-1])
+        return force
+
+    def check_limits(self, row: dict):
+        """Stop the run (a SceneError naming the cause) where the increment just recorded
+        passed one of the case's [limits]: no smaller increment undoes those. A limit in
+        limits.warn_only gives a warning instead; its first passage goes to the summary."""
+        limits = self.case.limits
+        for name, cause in passed_limits(limits, self.case.tube.wall_thickness / MM, row):
+            if name not in limits.warn_only:
+                raise SceneError(cause)
+            self.say(f"  warning: {cause} (limits.warn_only: the run goes on)")
+            self.limits_passed = {name: cause, **self.limits_passed}
+
+    # --- the account ------------------------------------------------------------------
+
+    def filler_energy(self, state: dict) -> tuple[float, float]:
+        """Spring energy of the filler's contacts and its kinetic energy (J, whole tube)."""
+        pairs, walls = state["pairs"], state["walls"]
+        springs = contact_energy(np.r_[pairs.overlap, walls.overlap], np.r_[pairs.force_normal, walls.force_normal],
+                                 np.r_[pairs.force_tangential, walls.force_tangential], self.contact.kt)
+        dem = self.dem
+        kinetic = kinetic_energy(dem.masses(), dem.velocities(), dem.radii(), dem.angular_velocities())
+        return self.case.mirror * springs, self.case.mirror * kinetic
+
+    def tube_energy(self) -> dict:
+        """The tube's account (adapters.fem.Fem.energy) in J, whole tube."""
+        return {k: self.case.mirror * v for k, v in self.fem.energy().items()}
+
+    # --- results ----------------------------------------------------------------------
+
+    def record(self, k: int, stroke: float, state: dict, fem: dict) -> dict:
+        walls = state["walls"]
+        filler_push = self.punch_push(walls)
+        tube_punch = self.case.mirror * self.fem.forming_force()
+        forming = tube_punch + filler_push
+        shape = self.fem.shape()
+        die = self.whole(self.fem.die_reaction())
+        foundation = self.whole(self.fem.foundation_force())
+        on = walls.mesh == self.dem.wall_index("tube")
+        energy = self.account.balance(self.tube_energy(), *self.filler_energy(state))
+        radius = self.case.particles.diameter / 2
+        row = {"stroke": stroke, "piston_force": forming, "tube_punch_force": tube_punch,
+               "filler_punch_force": filler_push, "die_reaction": die,
+               "leading_plug_force": self.whole(self.fem.plug_reaction()),
+               "foundation_force": np.linalg.norm(foundation),
+               "wall_force": np.linalg.norm(self.whole(walls.force[on].sum(axis=0))),
+               "bend_angle_deg": self.fem.bend_angle(), "max_ovality": shape["ovality"].max(),
+               "min_thickness_ratio": shape["thickness_min"].min(),
+               "max_thickness_ratio": shape["thickness_max"].max(), "wrinkle_mm": shape["wrinkle_mm"],
+               "asymmetry_mm": shape["asymmetry_mm"], "ovality": shape["ovality"],
+               "thickness_min": shape["thickness_min"], "thickness_max": shape["thickness_max"],
+               "inner_arc_distance_mm": shape["inner_arc_distance_mm"],
+               "unbalanced_ratio": state["ratio"], "pair_contacts": len(state["pairs"]),
+               "wall_contacts": len(walls), "converged": state["converged"],
+               "fem_newton_iterations": fem["newton_iterations"], "fem_cutbacks": fem["cutbacks"],
+               "max_die_penetration_mm": self.fem.max_penetration_mm(),
+               "max_overlap_ratio": float(np.r_[state["pairs"].overlap, walls.overlap, 0.0].max() / radius),
+               **{f"energy_{k}": v for k, v in energy.items()},
+               **self.progress.clocks(), "dem_time_s": self.dem.run_time, "fem_time_s": self.fem_time}
+        if self.symmetry_broken(row):
+            self.say(f"  warning: {self.symmetry_check(row)}")
+        self.say(f"  stroke {stroke * 1e3:.2f} mm, bend {row['bend_angle_deg']:.1f} deg: forming force "
+                 f"{forming:.4g} N (tube {tube_punch:.4g} N + filler {row['filler_punch_force']:.4g} N), "
+                 f"ovality {row['max_ovality']:.3g}, t/t0 {row['min_thickness_ratio']:.3f}–"
+                 f"{row['max_thickness_ratio']:.3f}, ratio {state['ratio']:.2e}, energy residual "
+                 f"{100 * energy['relative_residual']:.2f} % of the punch work {energy['punch_work_J']:.4g} J")
+        if self.root:
+            self.history.append(row, position_mm=shape["position_mm"])
+        self.last_row = row
+        load = self.case.load
+        if k % (self.case.output.snapshot_every or load.increments) == 0 or stroke >= load.stroke:
+            self.write_particles(k, state)
+        return row
+
+    def symmetry_broken(self, row: dict) -> bool:
+        """Whether the increment's wall is further than ASYMMETRY t from its mirror image."""
+        return row["asymmetry_mm"] > ASYMMETRY * self.fem.thickness_mm
+
+    def symmetry_check(self, row: dict) -> str:
+        """What the increment's shape says of the bend-plane symmetry a half model assumes."""
+        if self.case.half:
+            return "half model: symmetric by construction (not measured)"
+        at = (f"the wall up to {row['asymmetry_mm']:.3g} mm from its mirror image in the bend plane at stroke "
+              f"{row['stroke'] * 1e3:.3g} mm")
+        limit = f"{ASYMMETRY:g} x the wall thickness"
+        if self.symmetry_broken(row):
+            return f"broken: {at}, above {limit}; a half model cannot show this deformation"
+        return f"held: {at}, within {limit}"
+
+    def write_particles(self, k: int, state: dict):
+        """Balls and the pair contact-force network as VTK (ParaView)."""
+        from orchestrator.vtk import write_network, write_particles
+
+        balls = self.dem.positions(), self.dem.radii(), self.dem.net_forces()    # collective
+        if not self.root:
+            return
+        folder = self.out / "particles"
+        folder.mkdir(exist_ok=True)
+        write_particles(folder / f"balls_{k:04d}.vtk", *balls)
+        pairs = state["pairs"]
+        write_network(folder / f"network_{k:04d}.vtk", pairs.xi, pairs.xj, pairs.force)
+
+    # --- checkpoint and finish ----------------------------------------------------------
+
+    def checkpoint_state(self) -> tuple[dict, dict[str, np.ndarray]]:
+        """Besides the scene's: the punch face's offset, the counts, the account and the
+        filler forces the next FEM increment is loaded with."""
+        values, arrays = super().checkpoint_state()
+        values.update(plug_offset=self.plug_offset, follow_updates=self.follow_updates,
+                      precompression=self.precompression, account=self.account.values(),
+                      limits_passed=self.limits_passed)
+        arrays.update({f"walls.{f.name}": getattr(self.walls, f.name) for f in fields(WallContacts)})
+        return values, arrays
+
+    def restore_state(self, values: dict, arrays: dict[str, np.ndarray]):
+        super().restore_state(values, arrays)
+        self.plug_offset, self.follow_updates = values["plug_offset"], values["follow_updates"]
+        self.precompression, self.account = values["precompression"], Account(**values["account"])
+        self.limits_passed = values["limits_passed"]
+        self.walls = WallContacts(**{f.name: arrays[f"walls.{f.name}"] for f in fields(WallContacts)})
+
+    def finish(self):
+        from orchestrator.plots import plot_elbow
+
+        plots = self.finish_tube("Filler pressure on the FEM nodes (reference positions), last increment, "
+                                 "no smoothing")
+        if self.root:
+            plot_elbow(self.out / "history.h5", plots)
+
+    def summary(self, status: str) -> dict:
+        out = super().summary(status)
+        if "fem_dofs" not in out:
+            return out
+        out["model"].update(summary.elbow_model(self.case, self.filler_weight()))
+        out.update(wall_updates=self.follow_updates, precompression=self.precompression,
+                   limits_passed=self.limits_passed)
+        row = self.last_row
+        if row is not None:
+            out["model"]["symmetry_check"] = self.symmetry_check(row)
+            out.update(stroke_mm=row["stroke"] * 1e3, bend_angle_deg=row["bend_angle_deg"],
+                       forming_force_N=row["piston_force"], max_ovality=row["max_ovality"],
+                       thickness_ratio_range=[row["min_thickness_ratio"], row["max_thickness_ratio"]],
+                       wrinkle_mm=row["wrinkle_mm"],
+                       energy_balance={k[7:]: row[k] for k in row if k.startswith("energy_")})
+        acc = out.get("accelerator_stages") or {}
+        out["accel_time_s"] = acc.get("solve_time_s", 0.0)
+        out["status"] = "completed" if status == "ok" else status
+        return out

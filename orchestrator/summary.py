@@ -1,0 +1,90 @@
+"""What a run modelled, in words for its summary.json, from the case and the values the
+scenes hand over."""
+from __future__ import annotations
+
+ACCELERATOR_MODELS = {
+    "off": "off (LIGGGHTS dynamics only)",
+    "eq3.2": "eq. 3.2: normal springs, translations; tangential forces held at their LIGGGHTS values",
+    "eq3.1": "eq. 3.1: normal and tangential springs (stick, Coulomb outer iteration), translations "
+             "and rotations; tangential increments written into LIGGGHTS' history",
+}
+
+SYMMETRY_MODELS = {
+    "full": "full model",
+    "half": "half model: the z >= 0 half, cut on the plane z = 0 (the bend plane; the bulge is axisymmetric), "
+            "which holds the FEM's cut face at u_z = 0 and is a frictionless wall for the balls with twice "
+            "the ball stiffness, the pair's normal damping and no tangential damping (a ball meets its "
+            "mirror image there); forces and pressures reported for the whole tube (x 2), counts of balls, "
+            "contacts and dofs for the half",
+}
+
+TANGENTIAL_HISTORY = {
+    "eq3.2": "eq. 3.2 moves centres only: LIGGGHTS' tangential history is kept and enters the load",
+    "eq3.1": "eq. 3.1 writes the tangential increments into LIGGGHTS' history (one undamped step)",
+    "frozen": "eq. 3.1 with write_history = false: history frozen",
+}
+
+
+def dem_model(case, contact) -> dict:
+    """The DEM's physics: the case and its :class:`orchestrator.contact.ContactModel`."""
+    frictional = contact.frictional
+    return {
+        "dem": "LIGGGHTS, linear spring-dashpot (hooke/stiffness), normal force never attractive",
+        "kn_N_per_m": contact.kn, "kt_N_per_m": contact.kt if frictional else None,
+        "tangential_springs": "history, Coulomb limit" if frictional else "none (frictionless)",
+        "rotations": frictional,
+        "gravity": case.dem.gravity > 0,
+        "walls": "rigid meshes (tube bore, bottom cap, piston)",
+        "symmetry": SYMMETRY_MODELS[case.symmetry],
+        "fem": "none (rigid tube)",
+        "plasticity": "none",
+        "accelerator": ACCELERATOR_MODELS[case.accelerator.mode],
+        "timestep_s": contact.timestep,
+        "critical_timestep_s": contact.critical_timestep,
+    }
+
+
+def accelerator_stages(stages: list[dict], settings: dict, mode: str, write_history: bool) -> dict:
+    """Counts and times of the accelerator's stages (history.h5, group accelerator)."""
+    solves = [r for r in stages if r["kind"] == "solve"]
+    history = mode if mode == "eq3.2" or write_history else "frozen"
+    return {"total": len(stages), "solves": len(solves),
+            "solves_kept": sum(not r["reverted"] for r in solves),
+            "solve_time_s": sum(r["solve_time_s"] for r in solves),
+            "newton_iterations": sum(r["newton_iterations"] for r in solves),
+            "settings": settings, "tangential_history": TANGENTIAL_HISTORY[history]}
+
+
+def coupled_model(case, dem: dict, tube: dict, material: str) -> dict:
+    """The DEM's physics ``dem`` with the tube model's ``tube`` (adapters.fem.Fem.modelled)."""
+    return {**dem, **tube, "plasticity": "none" if case.fem.yield_stress is None else material,
+            "coupling": "staggered, one pass per increment (no sub-iterations)"}
+
+
+BULGE_WALLS = ("tube: the dolfinx tube's deformed inner wall (STL swapped every increment); "
+               "bottom cap and piston rigid")
+
+
+def elbow_model(case, filler_weight: float) -> dict:
+    """What the elbow adds to the coupled model's description."""
+    limits = case.limits
+    return {
+        "walls": "tube: the dolfinx tube's deformed inner wall (STL swapped at every wall update); "
+                 "punch face and front plug rigid, across the end sections",
+        "gravity_test": f"filler weight {filler_weight:.3g} N; gravity "
+                        f"{'on' if case.dem.gravity > 0 else 'off'} as the case sets it",
+        "filler_stiffness_predictor":
+            "none" if case.fem.filler_stiffness == 0 else
+            f"{case.fem.filler_stiffness:g} N/m^3 Winkler foundation against the wall's normal motion away from "
+            "the step's predicted state (fem.tube.Tube._foundation); its force is in history foundation_force",
+        "energy_balance":
+            "orchestrator.energy: punch work against the tube's elastic, penalty, plastic and die-friction "
+            "energies (FEM) and the filler's spring and kinetic energy; the filler's dissipation is the closure "
+            "of its own balance (LIGGGHTS does not tally it), so the residual is the FEM's error plus the "
+            "staggered coupling's mismatch (history energy_*)",
+        "limits":
+            f"die_penetration {limits.die_penetration:g} t, wrinkle {limits.wrinkle:g} t, energy_residual "
+            f"{limits.energy_residual:g} of the punch work: "
+            + (f"{', '.join(limits.warn_only)} warn only, the others stop the run" if limits.warn_only
+               else "each stops the run"),
+    }
