@@ -1,12 +1,19 @@
 """Case files: TOML with units, validated into typed settings in SI (m, kg, s, N, Pa, rad).
 
-Every dimensional value is a string with a unit ("30 mm", "193 GPa"), parsed with pint
-and converted to SI. Errors name the field, the value and the allowed range or unit.
+Every dimensional value is a string of a number and a unit ("30 mm", "193 GPa"),
+converted to SI with pint; anything else (arithmetic, a unit alone) is refused before pint
+evaluates it. Types are strict: a float is not an integer, a boolean is no number. Errors
+name the field, the value and the allowed range or unit; files that are not case files
+(too large, not UTF-8 text, not TOML, not a regular file) are refused with one line.
 """
 from __future__ import annotations
 
 import math
+import os
+import re
+import stat
 import tomllib
+import typing
 from pathlib import Path
 from typing import Literal, Optional
 
@@ -23,8 +30,21 @@ SI_UNITS = {"m": "length", "kg/m^3": "density", "N/m": "stiffness", "Pa": "press
 EXAMPLES = {"m": "30 mm", "kg/m^3": "7800 kg/m^3", "N/m": "2e5 N/m", "Pa": "193 GPa",
             "s": "1e-6 s", "m/s": "0.5 m/s", "m/s^2": "9.81 m/s^2", "rad": "90 deg",
             "N/m^3": "1e10 N/m^3"}
-
-SCENES = ("settle", "compress", "bulge", "elbow")
+# A quantity as the case writes it: a decimal number, then a unit of words with small
+# integer powers joined by spaces, * or / (e.g. "7.8 g/cm^3", "1e13 N/m^3").
+_NUMBER = r"[+-]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d{1,3})?"
+_WORD = r"[A-Za-zµμ°]+(?:\^[+-]?\d)?"
+QUANTITY = re.compile(rf"\s*({_NUMBER})\s*({_WORD}(?:\s*[*/]\s*{_WORD}|\s+{_WORD})*)\s*")
+UNITLESS = re.compile(rf"\s*{_NUMBER}\s*")
+MAX_QUANTITY = 64            # characters of a quantity string
+MAX_CASE_BYTES = 256 * 1024  # a case file is a few kB
+MAX_MESSAGES = 20            # problems listed before "... and N more"
+# Memory per ball of a run: LIGGGHTS with its contact lists gathered took 1.8 kB per ball
+# (settles of 5k and 40k balls: 184 and 247 MB at most), doubled for the outputs and
+# temporaries; the accelerator's factor adds about 12 bytes per nonzero of L, ~1,000 per
+# ball (9.6M at 10k balls).
+BALL_BYTES = 4000
+ACCELERATOR_BALL_BYTES = 12000
 
 
 # Largest in-plane aspect ratio (along / around, either way) of the blank's FEM elements.
@@ -41,33 +61,87 @@ def default_along(tube: "Tube", fem: "Fem") -> int:
     return fem.along or max(1, round(tube.straight_length / (math.pi * tube.outer_diameter / fem.around)))
 
 
+def max_balls(accelerated: bool = False) -> int:
+    """The most balls a run can hold in half this machine's memory (BALL_BYTES per ball,
+    and ACCELERATOR_BALL_BYTES more with the accelerator)."""
+    per_ball = BALL_BYTES + (ACCELERATOR_BALL_BYTES if accelerated else 0)
+    return int(0.5 * os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / per_ball)
+
+
 class CaseError(ValueError):
-    """A case file that cannot be run; ``messages`` lists every problem found."""
+    """A case file that cannot be run; ``messages`` lists the problems found (at most
+    MAX_MESSAGES, then how many more)."""
 
     def __init__(self, messages: list[str]):
+        if len(messages) > MAX_MESSAGES:
+            messages = messages[:MAX_MESSAGES] + [f"... and {len(messages) - MAX_MESSAGES} more problems"]
         super().__init__("\n".join(messages))
         self.messages = messages
 
 
+def _a(kind: str) -> str:
+    return ("an " if kind[0] in "aeiou" else "a ") + kind
+
+
 def quantity(value, unit: str) -> float:
-    """``value`` ("30 mm") converted to the SI ``unit`` ("m"); raises ValueError with the reason."""
-    kind = SI_UNITS[unit]
+    """``value`` ("30 mm") converted to the SI ``unit`` ("m"); raises ValueError with the
+    reason. A bare number is taken as radians for an angle only."""
+    kind, example = SI_UNITS[unit], EXAMPLES[unit]
     if isinstance(value, bool) or not isinstance(value, (str, int, float)):
-        raise ValueError(f"expected a {kind} with a unit, e.g. \"{EXAMPLES[unit]}\"")
-    if isinstance(value, (int, float)) and unit != "rad":
-        raise ValueError(f"missing unit: expected a {kind}, e.g. \"{EXAMPLES[unit]}\"")
+        raise ValueError(f"expected {_a(kind)} with a unit, e.g. \"{example}\"")
+    if isinstance(value, str) and len(value) > MAX_QUANTITY:
+        raise ValueError(f"a quantity of {len(value):,} characters: write a number and a unit, e.g. \"{example}\"")
+    if not isinstance(value, str) or UNITLESS.fullmatch(value):
+        if unit != "rad":
+            raise ValueError(f"missing unit: expected {_a(kind)}, e.g. \"{example}\"")
+        number, text = float(value), "rad"
+    else:
+        match = QUANTITY.fullmatch(value)
+        if match is None:
+            raise ValueError(f"cannot read \"{value[:MAX_QUANTITY]}\" as {_a(kind)}: write a number and a unit, "
+                             f"e.g. \"{example}\"")
+        number, text = float(match.group(1)), match.group(2)
+    if not math.isfinite(number):
+        raise ValueError(f"{value!r} is not a finite number")
     try:
-        q = UREG.Quantity(value) if isinstance(value, str) else UREG.Quantity(value, "rad")
+        q = UREG.Quantity(number, text)
     except (pint.errors.PintError, ValueError, TypeError, AttributeError):
-        raise ValueError(f"cannot read \"{value}\" as a {kind}, e.g. \"{EXAMPLES[unit]}\"") from None
-    if not isinstance(q, pint.Quantity):
-        raise ValueError(f"missing unit: expected a {kind}, e.g. \"{EXAMPLES[unit]}\"")
-    if q.dimensionless and unit != "rad":
-        raise ValueError(f"missing unit: expected a {kind}, e.g. \"{EXAMPLES[unit]}\"")
+        raise ValueError(f"unknown unit \"{text}\": expected {_a(kind)}, e.g. \"{example}\"") from None
     try:
-        return float(q.to(unit).magnitude)
+        si = float(q.to(unit).magnitude)
     except pint.errors.DimensionalityError:
-        raise ValueError(f"unit \"{q.units:~}\" is not a {kind} (expected e.g. \"{EXAMPLES[unit]}\")") from None
+        raise ValueError(f"unit \"{q.units:~}\" is not {_a(kind)} (expected e.g. \"{example}\")") from None
+    if not math.isfinite(si):
+        raise ValueError(f"{value!r} is not a finite {kind} in SI")
+    return si
+
+
+def strict(value, field):
+    """``value`` of a field that has no unit, if its TOML type is the field's: a boolean
+    only for a switch, an integer only for a count (not 2.5, not true), a number for a
+    number (not "0.5", not true), a string for a choice, a list for a list."""
+    kind = field.type_
+    if field.shape != 1:
+        if not isinstance(value, list):
+            raise ValueError("expected a list, e.g. [\"wrinkle\"]")
+        return value
+    if typing.get_origin(kind) is Literal:
+        choices = typing.get_args(kind)
+        if not isinstance(value, str):
+            raise ValueError(f"expected one of {', '.join(repr(c) for c in choices)}")
+        return value
+    if not isinstance(kind, type):
+        return value
+    if issubclass(kind, bool):
+        if not isinstance(value, bool):
+            raise ValueError("expected true or false")
+    elif issubclass(kind, int):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ValueError("expected a whole number")
+    elif issubclass(kind, float):
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError("expected a number")
+    return value
 
 
 def Q(unit: str, default=..., **limits):
@@ -83,7 +157,9 @@ class Section(BaseModel):
     @validator("*", pre=True)
     def _units(cls, value, field):
         unit = field.field_info.extra.get("unit")
-        return quantity(value, unit) if unit and value is not None else value
+        if value is None:
+            return value
+        return quantity(value, unit) if unit else strict(value, field)
 
 
 class Tube(Section):
@@ -155,6 +231,8 @@ class Dem(Section):
                                                               "ball radius; above it an increment is cut back")
     mirrored_fill: bool = Field(False, description="full model: the packing's z < 0 half mirrors its z > 0 half "
                                                    "(to compare with the half model)")
+    require_relaxed: bool = Field(False, description="stop the run when a relaxation ends above its tolerance "
+                                                     "(dem.settle_tolerance, or accelerator.tolerance)")
 
 
 class Load(Section):
@@ -234,6 +312,10 @@ class Case(BaseModel):
     class Config:
         extra = "forbid"
 
+    @validator("scene", "symmetry", pre=True)
+    def _choice(cls, value, field):
+        return strict(value, field)
+
     scene: Literal["settle", "compress", "bulge", "elbow"]
     symmetry: Literal["full", "half"] = "full"   # "half": the z >= 0 half, cut on the bend plane (symmetry walls)
     tube: Tube
@@ -301,6 +383,13 @@ class Case(BaseModel):
                     raise ValueError(f"{name} = {getattr(v['fem'], name[4:])}: FEM elements {size * 1e3:.3g} mm "
                                      f"{name[4:]} against particles.diameter = {p.diameter * 1e3:g} mm, "
                                      f"{size / p.diameter:.3g} ball diameters; allowed {lo:g} to {hi:g}")
+        accelerated = v["accelerator"].mode != "off"
+        balls, most = _particle_count(v), max_balls(accelerated)
+        if balls > most:
+            field = "particles.count" if p.count is not None else "particles.diameter"
+            raise ValueError(f"{field}: {balls:.3g} balls (particles.diameter = {p.diameter * 1e3:g} mm) do not fit "
+                             f"this machine's memory; allowed up to {most:.3g} balls"
+                             + (" with the accelerator" if accelerated else ""))
         if v["scene"] != "elbow" and tube.bend_angle > 0:
             raise ValueError(f"tube.bend_angle > 0: the {v['scene']} scene needs a straight tube (bend_angle = 0)")
         return v
@@ -334,13 +423,7 @@ class Case(BaseModel):
     def particle_count(self) -> int:
         """Balls in the modelled part: a half model holds half the filler, a mirrored
         fill twice a half model's."""
-        if self.particles.count is not None:
-            return self.particles.count
-        halves = 2 if self.mirrored else self.mirror
-        volume = math.pi * self.tube.bore_radius ** 2 * self.tube.straight_length / halves
-        n = max(1, round(self.particles.fill_fraction * volume / (math.pi * self.particles.diameter ** 3 / 6)))
-        return 2 * n if self.mirrored else n
-
+        return _particle_count(self.dict() | {"tube": self.tube, "particles": self.particles, "dem": self.dem})
 
     @property
     def fem_along(self) -> int:
@@ -361,6 +444,18 @@ class Case(BaseModel):
         estimate = (snapshots * 600 * balls + 2 * 500 * balls + 3 * increments * 50 * vertices
                     + increments * 500_000 + 10_000_000)
         return 2 * estimate
+
+
+def _particle_count(v: dict) -> int:
+    """Case.particle_count from the case's values ``v`` (validated sections)."""
+    p, tube = v["particles"], v["tube"]
+    if p.count is not None:
+        return p.count
+    mirrored = v["dem"].mirrored_fill and v["symmetry"] != "half"
+    halves = 2 if mirrored else 2 if v["symmetry"] == "half" else 1
+    volume = math.pi * tube.bore_radius ** 2 * tube.straight_length / halves
+    n = max(1, round(p.fill_fraction * volume / (math.pi * p.diameter ** 3 / 6)))
+    return 2 * n if mirrored else n
 
 
 def _field_unit(loc: list[str]) -> str | None:
@@ -404,15 +499,47 @@ def parse_case(data: dict) -> Case:
 
 
 def load_case(path: str | Path) -> Case:
-    """Read and validate a case file; raises :class:`CaseError` with every problem."""
+    """Read and validate a case file; raises :class:`CaseError` with every problem (or
+    one line on a file that is not a case file; the caller names the file)."""
     path = Path(path)
     try:
-        data = tomllib.loads(path.read_text())
+        info = path.stat()
     except FileNotFoundError:
-        raise CaseError([f"{path}: no such case file"]) from None
+        raise CaseError(["no such case file"]) from None
+    except OSError as e:
+        raise CaseError([f"cannot be read ({e.strerror})"]) from None
+    if stat.S_ISDIR(info.st_mode):
+        raise CaseError(["is a folder, not a case file"])
+    if not stat.S_ISREG(info.st_mode):
+        raise CaseError(["not a regular file (a case file is a TOML text file)"])
+    if info.st_size > MAX_CASE_BYTES:
+        raise CaseError([f"{info.st_size:,} bytes; a case file is at most {MAX_CASE_BYTES // 1024} kB"])
+    try:
+        raw = path.read_bytes()[:MAX_CASE_BYTES + 1]
+        text = raw.decode("utf-8")
+    except OSError as e:
+        raise CaseError([f"cannot be read ({e.strerror})"]) from None
+    except UnicodeDecodeError as e:
+        raise CaseError([f"not UTF-8 text (byte 0x{raw[e.start]:02x} at position {e.start})"]) from None
+    if len(raw) > MAX_CASE_BYTES:
+        raise CaseError([f"more than {MAX_CASE_BYTES // 1024} kB; a case file is a few kB"])
+    try:
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
-        raise CaseError([f"{path}: not valid TOML: {e}"]) from None
+        raise CaseError([f"not valid TOML: {_toml_problem(e, text)}"]) from None
+    except RecursionError:
+        raise CaseError(["not a case file: values nested too deeply"]) from None
     return parse_case(data)
+
+
+def _toml_problem(error: tomllib.TOMLDecodeError, text: str) -> str:
+    """tomllib's message, with the key a "cannot overwrite" names."""
+    message = str(error)
+    line = re.search(r"at line (\d+)", message)
+    if message.startswith("Cannot overwrite a value") and line:
+        key = text.splitlines()[int(line.group(1)) - 1].split("=", 1)[0].strip()
+        return f"{key} is given twice ({message})"
+    return message
 
 
 def dump_case(data: dict) -> str:

@@ -22,9 +22,9 @@ def _parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="python3 -m orchestrator",
                                  description="Granular-media push-bending: LIGGGHTS DEM (+ dolfinx FEM).")
     sub = ap.add_subparsers(dest="cmd", required=True, metavar="COMMAND")
-    v = sub.add_parser("validate", help="check a case file; exit 0, or 2 with the problems",
-                       description="Check a case file. Exit 0 if it can run, 2 with one line per problem.")
-    v.add_argument("case", type=Path, help="case file (TOML), e.g. cases/compress.toml")
+    v = sub.add_parser("validate", help="check case files; exit 0, or 2 with the problems",
+                       description="Check case files. Exit 0 if every one can run, 2 with one line per problem.")
+    v.add_argument("cases", type=Path, nargs="+", help="case files (TOML), e.g. cases/*.toml")
     r = sub.add_parser("run", help="run a case and write DIR/summary.json",
                        description="Validate and run a case. Writes summary.json, history.h5, plots "
                                    "and the LIGGGHTS log into the output folder.")
@@ -152,6 +152,22 @@ def _supervise(args: list[str], logs: list[Path], out: Path | None) -> int:
     return {EXIT_OK: EXIT_OK, EXIT_BAD_INPUT: EXIT_BAD_INPUT}.get(code, EXIT_FAILED)
 
 
+def _warnings(out: Path):
+    """The run's warnings (summary.json), repeated at its end where they are seen."""
+    import json
+
+    path = out / "summary.json"
+    if mpi_rank() != 0 or not path.is_file():
+        return
+    try:
+        summary = json.loads(path.read_text())
+    except ValueError:
+        return
+    warning = (summary.get("relaxation") or {}).get("warning")
+    if warning:
+        _report(f"warning: {warning}")
+
+
 def _setting(text: str):
     """A --vary value: a TOML literal (number, boolean, quoted string), else the text as a string."""
     import tomllib
@@ -207,10 +223,11 @@ def main(argv=None) -> int:
         return _supervise(["study", *argv], [], None)
     a = _parser().parse_args(argv)
     if a.cmd == "validate":
-        code = _validate(a.case)
-        if code == EXIT_OK:
-            print(f"{a.case}: ok")
-        return code
+        codes = [_validate(case) for case in a.cases]
+        for case, code in zip(a.cases, codes):
+            if code == EXIT_OK:
+                print(f"{case}: ok")
+        return max(codes)
     if a.cmd == "run":
         code = _validate(a.case)
         if code != EXIT_OK:
@@ -233,8 +250,10 @@ def main(argv=None) -> int:
             code = _check_resume(a.case, out)
         if code != EXIT_OK:
             return code
-        return _supervise(["run", str(a.case), "--out", str(out)] + (["--resume"] if a.resume else []),
+        code = _supervise(["run", str(a.case), "--out", str(out)] + (["--resume"] if a.resume else []),
                           [out / "liggghts.screen", out / "liggghts.log"], out)
+        _warnings(out)
+        return code
     if a.cmd == "compare":
         from orchestrator.studies.compare import CompareError, compare
         try:

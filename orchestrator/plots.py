@@ -23,9 +23,8 @@ def plot_compress(history: Path, png: Path):
     a.set(xlabel="piston stroke (mm)", ylabel="axial force (N)", title="Forces on the ends")
     a.legend()
     a.grid(alpha=0.3)
-    x_mm = h["bin_centres"] * 1e3
-    for k, p in enumerate(h["wall_pressure"]):
-        b.plot(x_mm, p * 1e-3, label=f"{stroke_mm[k]:.3f} mm")
+    for k, (x, p) in enumerate(zip(h["bin_centres"], h["wall_pressure"])):     # the column shortens
+        b.plot(x * 1e3, p * 1e-3, label=f"{stroke_mm[k]:.3f} mm")
     b.set(xlabel="position along the tube from the bottom cap (mm)", ylabel="wall normal pressure (kPa)",
           title="Wall pressure profile per increment")
     b.legend(title="stroke", fontsize=8)

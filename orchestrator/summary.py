@@ -88,3 +88,21 @@ def elbow_model(case, filler_weight: float) -> dict:
             + (f"{', '.join(limits.warn_only)} warn only, the others stop the run" if limits.warn_only
                else "each stops the run"),
     }
+
+
+def relaxation(relaxations: list[dict], tolerance: float) -> dict:
+    """How the run's relaxations ended against their ``tolerance``: counts, the worst
+    ratio, and a warning where any ended above it."""
+    above = [r for r in relaxations if not r["converged"]]
+    increments = [r for r in relaxations if r["label"].startswith("increment")]
+    late = [r for r in increments if not r["converged"]]
+    out = {"tolerance": tolerance, "settles": len(relaxations), "above_tolerance": len(above),
+           "increments": len(increments), "increments_above_tolerance": len(late),
+           "worst_ratio": max((r["ratio"] for r in relaxations), default=float("nan")),
+           "first_above": [r["label"] for r in above[:5]], "warning": None}
+    if above:
+        out["warning"] = (f"{len(late)} of {len(increments)} increments and {len(above) - len(late)} of "
+                          f"{len(relaxations) - len(increments)} other settles ended above the relaxation tolerance "
+                          f"{tolerance:g} (worst unbalanced ratio {out['worst_ratio']:.3g}): their states loaded the "
+                          "results unrelaxed; dem.require_relaxed = true stops a run there")
+    return out

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import logging
 import sys
 import traceback
 from pathlib import Path
@@ -10,6 +11,21 @@ from pathlib import Path
 from orchestrator.case import CaseError, load_case
 from orchestrator.studies import SOLVER_STUDIES
 from orchestrator.supervisor import EXIT_BAD_INPUT, WORKER_BUG, WORKER_REPORTED
+
+
+def quiet_logging(log: Path | None):
+    """Python's log on the screen from warnings up; below that (the form compiler's build
+    log: a few lines of gcc per compiled form) into ``log`` (None: nowhere). Set before
+    dolfinx is imported, which would add its own screen handler."""
+    root = logging.getLogger()
+    screen = logging.StreamHandler()
+    screen.setLevel(logging.WARNING)
+    root.addHandler(screen)
+    if log is not None:
+        log.parent.mkdir(parents=True, exist_ok=True)
+        handler = logging.FileHandler(log)
+        handler.setLevel(logging.INFO)
+        root.addHandler(handler)
 
 
 def run_case(case_path: Path, out: Path, resume: bool = False) -> int:
@@ -47,6 +63,7 @@ def main(argv=None) -> int:
     s.add_argument("name", choices=list(SOLVER_STUDIES))
     s.add_argument("args", nargs=argparse.REMAINDER)
     a = ap.parse_args(argv)
+    quiet_logging(a.out / "jit.log" if a.cmd == "run" else None)
     try:
         if a.cmd == "run":
             return run_case(a.case, a.out, a.resume)
@@ -55,6 +72,10 @@ def main(argv=None) -> int:
         return dem_script(a.deck, a.log)
     except CaseError as e:
         print("\n".join(e.messages), file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except ImportError as e:
+        print(f"error: {sys.executable} cannot import {e.name or e}; the solvers are the Debian packages "
+              "`make setup` installs (run with /usr/bin/python3)", file=sys.stderr)
         return EXIT_BAD_INPUT
     except Exception:
         traceback.print_exc()

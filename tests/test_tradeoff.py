@@ -7,6 +7,7 @@ import json
 import tomllib
 
 import numpy as np
+import pytest
 
 from orchestrator.case import dump_case
 from orchestrator.studies.tradeoff import COARSEST, REFERENCE, pareto, plan
@@ -37,6 +38,7 @@ def test_the_pareto_front_is_what_no_point_beats_in_both():
         assert front[i] == (not beaten)
 
 
+@pytest.mark.slow
 def test_a_sweep_of_a_small_case_writes_its_table_and_plot_and_resumes(tmp_path):
     data = copy.deepcopy(SMALL_CASE)
     data["scene"] = "compress"

@@ -105,13 +105,22 @@ class CompressScene(FillerScene):
         row = {"stroke": stroke, "piston_force": piston[0], "bottom_force": -bottom[0],
                "wall_axial_force": self.whole(force_on_wall.sum(axis=0))[0], "unbalanced_ratio": state["ratio"],
                "pair_contacts": len(state["pairs"]), "wall_contacts": len(walls),
-               "wall_pressure": pressure, "converged": state["converged"],
-               **self.progress.clocks(), "dem_time_s": self.dem.run_time}
+               "wall_pressure": pressure, "bin_centres": 0.5 * (edges[1:] + edges[:-1]),
+               "converged": state["converged"], **self.progress.clocks(), "dem_time_s": self.dem.run_time}
         self.say(f"  stroke {stroke * 1e3:.4f} mm: piston force {piston[0]:.4g} N, "
                  f"bottom force {-bottom[0]:.4g} N, wall mean pressure {pressure.mean():.4g} Pa")
         if self.root:
-            self.history.append(row, bin_centres=0.5 * (edges[1:] + edges[:-1]))
+            self.history.append(row)
         self.last_row = row
+
+    def headline(self) -> str:
+        return f"piston force {self.last_row['piston_force']:.4g} N"
+
+    def results(self) -> dict:
+        row = self.last_row
+        return {"stroke_m": row["stroke"], "piston_force_N": row["piston_force"], "bottom_force_N": row["bottom_force"],
+                "wall_axial_force_N": row["wall_axial_force"],
+                "mean_wall_pressure_Pa": float(np.mean(row["wall_pressure"]))}
 
     def finish(self):
         if self.root and self.case.scene == "compress":

@@ -278,6 +278,16 @@ class ElbowScene(Coupled, FillerScene):
             self.write_particles(k, state)
         return row
 
+    def headline(self) -> str:
+        return f"forming force {self.last_row['piston_force']:.4g} N"
+
+    def results(self) -> dict:
+        row = self.last_row
+        return {"stroke_m": row["stroke"], "forming_force_N": row["piston_force"],
+                "bend_angle_deg": row["bend_angle_deg"], "max_ovality": row["max_ovality"],
+                "min_thickness_ratio": row["min_thickness_ratio"], "max_thickness_ratio": row["max_thickness_ratio"],
+                "wrinkle_mm": row["wrinkle_mm"], "energy_relative_residual": row["energy_relative_residual"]}
+
     def symmetry_broken(self, row: dict) -> bool:
         """Whether the increment's wall is further than ASYMMETRY t from its mirror image."""
         return row["asymmetry_mm"] > ASYMMETRY * self.fem.thickness_mm

@@ -78,6 +78,7 @@ class FillerScene:
         self.ratio = float("nan")
         self.dem: Dem | None = None
         self.accelerator: Accelerator | None = None
+        self.relaxations: list[dict] = []   # every settle's label, final ratio and whether it reached the tolerance
 
     def say(self, text: str):
         if self.root:
@@ -178,12 +179,28 @@ class FillerScene:
         self.ratio = unbalanced_ratio(net, [pairs.force, walls.force])
         return {"pairs": pairs, "walls": walls, "ratio": self.ratio}
 
+    @property
+    def tolerance(self) -> float:
+        """The unbalanced ratio a relaxation aims at: the accelerator's, else dem.settle_tolerance."""
+        return self.case.accelerator.tolerance if self.accelerator is not None else self.case.dem.settle_tolerance
+
     def settle(self, label: str, min_time: float = 0.0, max_time: float | None = None) -> dict:
-        """Run until the unbalanced ratio is below ``dem.settle_tolerance`` (after ``min_time``)."""
+        """Relax until the unbalanced ratio is below :attr:`tolerance` (after ``min_time``),
+        at most ``max_time`` (default dem.max_settle_time); the outcome is kept in
+        :attr:`relaxations`, and with dem.require_relaxed one that did not reach the
+        tolerance stops the run."""
+        max_time = self.case.dem.max_settle_time if max_time is None else max_time
+        state = self.accelerated_settle(label, max_time) if self.accelerator is not None else \
+            self.damped_settle(label, min_time, max_time)
+        self.relaxations.append({"label": label, "ratio": state["ratio"], "converged": state["converged"]})
+        if not state["converged"] and self.case.dem.require_relaxed:
+            raise SceneError(f"{label}: the relaxation ended at unbalanced ratio {state['ratio']:.3g}, above its "
+                             f"tolerance {self.tolerance:g} (dem.require_relaxed = true)")
+        return state
+
+    def damped_settle(self, label: str, min_time: float, max_time: float) -> dict:
+        """LIGGGHTS' damped dynamics, the ratio checked every dem.check_every steps."""
         case = self.case
-        max_time = case.dem.max_settle_time if max_time is None else max_time
-        if self.accelerator is not None:
-            return self.accelerated_settle(label, max_time)
         steps = case.dem.check_every
         t = 0.0
         while True:
@@ -300,17 +317,22 @@ class FillerScene:
 
     def headline(self) -> str:
         """The last increment's result for the progress bar."""
-        return f"forming force {self.last_row['piston_force']:.4g} N"
+        raise NotImplementedError
+
+    def results(self) -> dict:
+        """The run's headline results for summary.json (SI, named with their units)."""
+        return {}
 
     def checkpoint_state(self) -> tuple[dict, dict[str, np.ndarray]]:
         """What a resumed run needs besides LIGGGHTS' restart file: values (JSON) and arrays."""
         stages = [] if self.accelerator is None else self.accelerator.stages
         return {"balls": self.balls, "last_row": self.last_row, "ratio": self.ratio, "dem_time_s": self.dem.run_time,
-                "accelerator_stages": stages}, {}
+                "accelerator_stages": stages, "relaxations": self.relaxations}, {}
 
     def restore_state(self, values: dict, arrays: dict[str, np.ndarray]):
         """The scene's values of :meth:`checkpoint_state` (before :meth:`reopen`)."""
         self.ratio, self.balls, self.last_row = values["ratio"], values["balls"], values["last_row"]
+        self.relaxations = values["relaxations"]
 
     @contextlib.contextmanager
     def outputs_closed(self):
@@ -343,4 +365,6 @@ class FillerScene:
                 self.accelerator.stages, self.accelerator.settings_block(), self.case.accelerator.mode,
                 self.case.accelerator.write_history),
             "model": summary.dem_model(self.case, self.contact),
+            "relaxation": summary.relaxation(self.relaxations, self.tolerance),
+            "results": self.results() if self.last_row is not None else {},
         }
