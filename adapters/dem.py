@@ -16,7 +16,7 @@ from __future__ import annotations
 import os
 import tempfile
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from functools import partialmethod
 from pathlib import Path
 from string import Template
@@ -177,6 +177,7 @@ class Dem:
         self.walls: dict[str, Path] = {}
         self.route = "memory" if lmp.comm.size == 1 else "dump"
         self.run_time = 0.0
+        self.cylinder: tuple[str, float, float] | None = None   # a smooth bore's name, radius (m), kn (N/m)
         self._drag = 0.0                     # kg/s of ``fix viscous`` (0: none)
         self._moving: set[str] = set()       # walls with a translation fix (:meth:`translate_wall`)
 
@@ -266,8 +267,37 @@ class Dem:
         walls[name] = Path(stl)
         self.set_walls(walls)
 
+    def set_cylinder(self, name: str, radius: float, kn: float):
+        """A smooth, frictionless bore named ``name``: LIGGGHTS' primitive cylinder about
+        the x axis of ``radius`` (m), the balls inside. LIGGGHTS lists mesh contacts only,
+        so :meth:`contacts` adds this wall's from the balls' positions: a normal spring of
+        ``kn`` (N/m) on each overlap (at rest, the force LIGGGHTS applies)."""
+        if self.cylinder is not None:
+            self.lmp.command("unfix bore")
+        self.lmp.command(f"fix bore all wall/gran {self.wall_model} primitive type {WALL} xcylinder {radius!r} 0.0 0.0 "
+                         f"{self.wall_keywords}")
+        self.cylinder = (name, float(radius), float(kn))
+
     def wall_index(self, name: str) -> int:
+        """The wall's index in the wall contacts' ``mesh`` (a smooth bore's follows the meshes)."""
+        if self.cylinder is not None and name == self.cylinder[0]:
+            return len(self.walls)
         return list(self.walls).index(name)
+
+    def cylinder_contacts(self) -> WallContacts:
+        """The balls' contacts with the smooth bore (:meth:`set_cylinder`) at their present
+        positions and radii; the force on the ball is −kn δ along the outward radial."""
+        _, radius, kn = self.cylinder
+        x, r = self.positions(), self.radii()
+        rho = np.hypot(x[:, 1], x[:, 2])
+        overlap = r - (radius - rho)
+        on = np.flatnonzero(overlap > 0)
+        out = np.zeros((len(on), 3))
+        out[:, 1:] = x[on, 1:] / rho[on, None]
+        point = x[on] + out * (radius - rho[on])[:, None]
+        force = -kn * overlap[on, None] * out
+        return WallContacts(np.full(len(on), len(self.walls)), np.full(len(on), -1), on + 1, x[on], point, overlap[on],
+                            force, force, np.zeros_like(force))
 
     def write_restart(self, path: Path):
         """LIGGGHTS' own restart file of the present state (read back by :func:`from_restart`)."""
@@ -360,12 +390,18 @@ class Dem:
             tables = [self.lmp.compute_local_array(cid, self._count(cid), ncols) for cid, ncols in specs]
         else:
             tables = self._dump_tables(specs)
-        return _pair_contacts(tables[0]), _wall_contacts(tables[1])
+        walls = _wall_contacts(tables[1])
+        if self.cylinder is not None:
+            bore = self.cylinder_contacts()
+            walls = WallContacts(*(np.concatenate([getattr(walls, f.name), getattr(bore, f.name)])
+                                   for f in fields(WallContacts)))
+        return _pair_contacts(tables[0]), walls
 
     def contact_counts(self) -> tuple[int, int]:
         """(pair, wall) contact counts of the present positions over all ranks, exact under MPI too."""
         self.refresh()
-        return self._count(self.PAIR), self._count(self.WALL) if self.walls else 0
+        bore = len(self.cylinder_contacts()) if self.cylinder is not None else 0
+        return self._count(self.PAIR), (self._count(self.WALL) if self.walls else 0) + bore
 
     def wall_force(self, name: str, walls: WallContacts) -> np.ndarray:
         """Total force the particles exert on one wall (N), summed from its contacts."""

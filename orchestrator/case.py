@@ -170,6 +170,9 @@ class Tube(Section):
     bend_angle: float = Q("rad", 0.0, ge=0, le=math.pi)
     straight_length: float = Q("m", gt=0, le=10.0)
     wall_segments: int = Field(48, ge=8, le=1024)
+    bore: Literal["faceted", "smooth"] = Field("faceted", description="settle, compress: the rigid bore as a mesh of "
+                                                                       "wall_segments facets, or a smooth frictionless "
+                                                                       "cylinder (LIGGGHTS' primitive wall)")
 
     @property
     def bore_radius(self) -> float:
@@ -249,13 +252,17 @@ class Load(Section):
 
 
 class AcceleratorSettings(Section):
-    """Static solves once the contact network stops changing (orchestrator.accelerator)."""
+    """The equilibrium accelerator (orchestrator.accelerator): a network push per load
+    change, then damped dynamics ("push"), or the paper's trigger ("paper")."""
     mode: Literal["off", "eq3.2", "eq3.1"] = "off"
+    trigger: Literal["push", "paper"] = "push"
     tolerance: float = Field(1e-4, gt=0, lt=1)
-    window: int = Field(200, ge=4, le=10_000_000)
+    check_every: int = Field(100, ge=1, le=10_000_000, description="push: LIGGGHTS steps between ratio checks")
+    window: int = Field(200, ge=4, le=10_000_000, description="paper: steps with an unchanged contact set")
     trigger_fraction: float = Field(0.0, ge=0, le=0.1)
     max_pushes: int = Field(8, ge=1, le=1000)
-    linear_solver: Literal["direct", "superlu", "cg"] = "direct"
+    max_newton: int = Field(60, ge=1, le=1000, description="Newton steps of one network solve")
+    linear_solver: Literal["cholmod", "mumps", "cg"] = "cholmod"
     write_history: bool = True
     geometric: bool = True
 
@@ -390,6 +397,10 @@ class Case(BaseModel):
             raise ValueError(f"{field}: {balls:.3g} balls (particles.diameter = {p.diameter * 1e3:g} mm) do not fit "
                              f"this machine's memory; allowed up to {most:.3g} balls"
                              + (" with the accelerator" if accelerated else ""))
+        if tube.bore == "smooth" and (v["scene"] not in ("settle", "compress") or p.wall_friction > 0):
+            raise ValueError(f"tube.bore = \"smooth\": for the rigid tube of settle and compress, frictionless "
+                             f"(particles.wall_friction = 0), not the {v['scene']} scene with wall_friction = "
+                             f"{p.wall_friction:g}")
         if v["scene"] != "elbow" and tube.bend_angle > 0:
             raise ValueError(f"tube.bend_angle > 0: the {v['scene']} scene needs a straight tube (bend_angle = 0)")
         return v

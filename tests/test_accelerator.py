@@ -24,7 +24,7 @@ def test_random_packing_reaches_1e_6_in_liggghts(frictionless_box):
     """eq. 3.2 on a frictionless random packing: LIGGGHTS' own forces give ratio ≤ 1e-6."""
     box = frictionless_box
     x0 = box.dem.positions()
-    acc = box.accelerator("eq3.2", tolerance=1e-9, window=40)
+    acc = box.accelerator("eq3.2", trigger="paper", tolerance=1e-9, window=40)
     result = acc.relax(max_steps=400)
     solves = [s for s in acc.stages if s["kind"] == "solve"]
     assert result["ratio"] <= 1e-6, acc.stages
@@ -86,7 +86,7 @@ def test_network_changing_at_every_push_falls_back_to_dynamics(tmp_path):
     come and go. Pushes that change the contact set hand back to LIGGGHTS dynamics, pushes
     LIGGGHTS finds worse are undone; the run ends within its step limit, finite."""
     box = random_box(tmp_path, 100, 8e-3, R, grow=1.0, gravity=9.81)
-    acc = box.accelerator("eq3.2", tolerance=1e-9, window=8, trigger_fraction=0.5, max_pushes=3)
+    acc = box.accelerator("eq3.2", trigger="paper", tolerance=1e-9, window=8, trigger_fraction=0.5, max_pushes=3)
     result = acc.relax(max_steps=400)
     solves = [s for s in acc.stages if s["kind"] == "solve"]
     assert len(solves) >= 2
@@ -115,3 +115,26 @@ def test_open_near_contact_closes_in_one_push(tmp_path):
     assert ratio < 1e-9
     np.testing.assert_allclose(np.r_[pairs.overlap, walls.overlap], 0.05 * R, rtol=1e-9)
     box.dem.lmp.close()
+
+
+def test_a_push_per_load_change_then_damped_dynamics(frictionless_box):
+    """The default relaxation (trigger "push"): one network solve at its start, kept,
+    takes the ratio down at least tenfold; damped dynamics then reach the tolerance in
+    fewer LIGGGHTS steps than damped dynamics alone from the same state need."""
+    box = frictionless_box
+    x0 = box.dem.positions()
+    acc = box.accelerator("eq3.2", tolerance=1e-5, check_every=20, geometric=True)
+    result = acc.relax(max_steps=4000)
+    solves = [s for s in acc.stages if s["kind"] == "solve"]
+    assert len(solves) == 1 and acc.stages[0]["kind"] == "solve" and not solves[0]["reverted"]
+    assert solves[0]["ratio_after"] < 0.1 * solves[0]["ratio_before"], solves[0]
+    assert solves[0]["symbolic"] == 1 and result["converged"], result
+    box.dem.set_positions(x0)
+    box.dem.set_velocities(np.zeros_like(x0))
+    steps, ratio = 0, 1.0
+    while ratio > 1e-5 and steps < 4000:
+        box.dem.run(20)
+        steps += 20
+        ratio = acc.measure()[0]
+    assert result["steps"] < steps, (result["steps"], steps)
+    box.dem.set_positions(x0)

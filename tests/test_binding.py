@@ -116,3 +116,34 @@ def test_net_force_is_the_sum_of_contact_forces_and_gravity(small_scene, steps_b
     total[:, 0] -= small_scene.case.particles.mass * small_scene.case.dem.gravity
     scale = np.linalg.norm(pairs.force, axis=1).mean()
     assert np.abs(total - f).max() < 1e-9 * scale
+
+
+def test_a_smooth_bores_contacts_are_the_forces_liggghts_applies(tmp_path):
+    """tube.bore = "smooth" (LIGGGHTS' primitive cylinder, whose contacts LIGGGHTS does not
+    list): the contacts the adapter computes for it, with the pair and cap lists and the
+    weight, sum to LIGGGHTS' own net force on every ball at rest."""
+    import copy
+
+    from orchestrator.case import parse_case
+    from orchestrator.scenes.compress import CompressScene
+    from tests.conftest import SMALL_CASE
+
+    data = copy.deepcopy(SMALL_CASE)
+    data["tube"]["bore"] = "smooth"
+    data["particles"].update(friction=0.0, wall_friction=0.0)
+    scene = CompressScene(parse_case(data), tmp_path / "smooth.toml", tmp_path)
+    scene.initialise()
+    dem = scene.dem
+    dem.set_velocities(np.zeros((dem.lmp.natoms, 3)))
+    dem.set_angular_velocities(np.zeros((dem.lmp.natoms, 3)))    # at rest: no sliding damped
+    pairs, walls = dem.contacts()
+    bore = walls.mesh == dem.wall_index("tube")
+    assert bore.sum() >= 3 and np.all(walls.triangle[bore] == -1)
+    total = np.zeros((dem.lmp.natoms, 3))
+    np.add.at(total, pairs.i - 1, pairs.force)
+    np.add.at(total, pairs.j - 1, -pairs.force)
+    np.add.at(total, walls.particle - 1, walls.force)
+    total[:, 0] -= scene.case.particles.mass * scene.case.dem.gravity
+    scale = np.linalg.norm(pairs.force, axis=1).mean()
+    np.testing.assert_allclose(total, dem.net_forces(), atol=1e-9 * scale)
+    scene.close()

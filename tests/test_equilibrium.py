@@ -110,7 +110,7 @@ def test_cubic_lattice_under_uniform_load():
     f = 0.1 * KN * D0
     force = np.zeros((net.n, 3))
     force[:, 0] = -f
-    for solver in ("direct", "superlu", "cg"):
+    for solver in ("cholmod", "mumps", "cg"):
         sol = solve(net, force, settings=Settings(linear_solver=solver))
         k = grid[:, 0]
         expected = -f / KN * (k + 1) * (nx - k) / 2
@@ -258,19 +258,29 @@ def test_bad_input_is_refused():
         solve(net, force)
 
 
-def test_factorisation_recycled_as_preconditioner():
-    """A changed matrix (two springs of a chain softened: a rank-2 change) is solved by CG
-    preconditioned with the old factorisation, without a new one, to the direct answer."""
-    from orchestrator.accelerator.equilibrium import LinearSolver
+def test_a_push_on_a_known_network_is_the_direct_solution():
+    """One Newton step of the paper's linear network solve (every contact closed, none
+    opening) is the linear system K Δu = F: the same as scipy's sparse LU of Bᵀ diag(kn) B."""
+    net, grid = lattice(4, 3, 3)
+    rng = np.random.default_rng(7)
+    force = 0.01 * KN * D0 * rng.standard_normal((net.n, 3))
+    sol = solve(net, force, settings=Settings(geometric=False))
+    b = net.normal_operator()
+    k = (b.T @ sp.diags(net.kn) @ b).tocsc()
+    np.testing.assert_allclose(sol.du.ravel(), spla.spsolve(k, force.ravel()), rtol=1e-9, atol=1e-15)
+    assert sol.newton_iterations == 1 and sol.factorisations == 1 and sol.symbolic == 1
 
-    n = 60
-    k = np.ones(n + 1)
-    chain = lambda k: sp.diags([k[:-1] + k[1:], -k[1:-1], -k[1:-1]], [0, 1, -1]).tocsr()  # noqa: E731
-    rhs = np.linspace(1.0, 2.0, n)
-    linear = LinearSolver("direct", 1e-12)
-    linear.solve(chain(k), rhs, b"first")
-    k[[10, 40]] = 0.5
-    changed = chain(k)
-    x = linear.solve(changed, rhs, b"second")
-    assert linear.factorisations == 1 and linear.iterations > 0
-    np.testing.assert_allclose(x, spla.spsolve(changed.tocsc(), rhs), rtol=1e-8)
+
+def test_one_symbolic_analysis_per_pattern():
+    """A load that opens contacts over several Newton steps (the chain under 3 kn δ0):
+    every step refactorises numerically on the network's one pattern; PETSc counts one
+    symbolic Cholesky analysis for the whole solve."""
+    from petsc4py import PETSc
+
+    PETSc.Log.begin()
+    event = PETSc.Log.Event("MatCholFctrSym")
+    before = event.getPerfInfo()["count"]
+    net, force = chain(3 * KN * D0)
+    sol = solve(net, force, settings=Settings(geometric=False))
+    assert sol.status == "converged" and sol.active_set_changes >= 2 and sol.factorisations >= 2
+    assert event.getPerfInfo()["count"] - before == 1

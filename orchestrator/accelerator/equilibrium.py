@@ -13,13 +13,21 @@ paper prints −½ Tᵀ ΔU (eqs. 3.1, 3.2); that minimiser carries half the loa
 (:func:`potential` with ``load_factor=0.5`` shows it, see the tests). The max(·, 0)
 is eq. 2.7's "Δα ≥ −α": contacts carry no tension.
 
-Ψ is convex and piecewise quadratic. It is minimised by semismooth Newton on the
-active set (closed contacts) with a backtracking line search on Ψ, so every step
-descends. Particles whose own active contacts cannot hold them (rattlers, one or two
-contacts, coplanar normals) and clusters touching no wall are held fixed (pinned)
-for the step; nothing is added to the stiffness. eq. 3.1 keeps tangential springs
-elastic (stick); contacts whose trial force exceeds Coulomb (|V| > μN) are then slid
-at the Coulomb force in an outer iteration (``coulomb_passes``).
+On the paper's linearised network Ψ is convex and piecewise quadratic. With
+``geometric`` the pairs' overlaps follow the exact geometry, α = R_a + R_b − |r| with
+r = x_b − x_a (walls are planar facets, exact as they are). Ψ is minimised by semismooth
+Newton (Gauss–Newton for the exact geometry) on the active set (closed contacts) with a
+backtracking line search on Ψ, so every step descends. The Newton matrix is the
+network's stiffness on a fixed pattern
+(:mod:`orchestrator.accelerator.stiffness`), factorised by a sparse Cholesky: a change of
+the active set is a numeric refactorisation only. Particles whose own active contacts
+cannot hold them (rattlers, one or two contacts, coplanar normals) and clusters touching
+no wall are held fixed (pinned) for the step; nothing is added to the stiffness (but
+1e-9 of its mean diagonal where the factorisation still finds it singular). The
+container's rigid modes (the spin of a frictionless packing in a round tube) are projected
+out of each step's load. eq. 3.1 keeps tangential springs elastic (stick); contacts whose trial force exceeds Coulomb
+(|V| > μN) slide at the Coulomb force of the present normal force, and stick again where
+their trial force falls back within it, in an outer iteration (``coulomb_passes``).
 """
 from __future__ import annotations
 
@@ -29,17 +37,11 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.csgraph as csgraph
-import scipy.sparse.linalg as spla
 
 from orchestrator.accelerator.network import Network
+from orchestrator.accelerator.stiffness import LinearSolver, Mechanism, Pattern, diagonal_blocks
 
 RANK_TOLERANCE = 1e-8   # a particle's own stiffness block with λmin < this·λmax is singular
-CG_MAX_ITERATIONS = 5000
-RECYCLE_ITERATIONS = 10    # CG steps preconditioned by the previous factorisation before a new one
-RECYCLE_TOLERANCE = 1e-10   # relative residual those CG steps must reach
-MUMPS_SINGULAR = -10        # MUMPS' INFOG(1) for a numerically singular matrix
-MUMPS_MEMORY = (-8, -9, -11, -12, -13, -14, -15, -19)   # its codes for too little memory
-LM_TRIES = 3            # shifts 0, 1e-3, 1e-2 of the Gauss–Newton diagonal
 OUTLIERS = 0.02         # at most this fraction of balls beyond the trust radius are held, not followed
 UNSTABLE_LIMIT = 0.3    # more than this fraction of balls unstable: the whole network is a mechanism
 
@@ -51,7 +53,7 @@ class EquilibriumError(RuntimeError):
 @dataclass
 class Settings:
     rotations: bool = False           # eq. 3.1 (True) or eq. 3.2 (False)
-    linear_solver: str = "direct"     # "direct" (MUMPS), "superlu" (both reused) or "cg" (block-Jacobi CG)
+    linear_solver: str = "cholmod"    # "cholmod", "mumps" (sparse Cholesky) or "cg" (block-Jacobi CG)
     tolerance: float = 1e-11          # model ratio: mean |residual| / mean contact force
     max_newton: int = 60
     max_step: float = 0.1             # trust radius: largest centre move per Newton step, fraction of R
@@ -69,14 +71,16 @@ class Solution:
     newton_iterations: int = 0
     active_set_changes: int = 0       # contacts opened or closed, summed over Newton steps
     factorisations: int = 0
-    linear_iterations: int = 0        # CG iterations (block-Jacobi, or preconditioned by an earlier factorisation)
-    factor_time_s: float = 0.0        # of solve_time_s: the factorisations of the reused linear solver
+    linear_iterations: int = 0        # CG iterations (linear_solver "cg")
+    factor_time_s: float = 0.0        # of solve_time_s: the numeric factorisations
+    symbolic: int = 0                 # symbolic analyses (one per pattern: one per solve)
+    memory_mb: int = 0                # MUMPS' memory for its factorisation (MB; 0 for CHOLMOD and CG)
+    regularised: int = 0              # factorisations that found the matrix singular and were regularised
     model_ratio: float = 0.0          # the model's own unbalanced ratio at the solution
+    initial_model_ratio: float = float("nan")   # and before the first step
     pinned: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))  # fully held particles
     held_dofs: int = 0                # dofs held fixed (no stiffness of their own)
     unstable: int = 0                 # balls held because the linear model lets them run away
-    gauss_newton_steps: int = 0       # steps where the exact Hessian gave no usable step
-    shifted_steps: int = 0            # exact-Hessian steps that needed a Levenberg–Marquardt shift
     open_contacts: int = 0            # contacts in the network that end with no force
     slipping: int = 0                 # contacts at the Coulomb limit
     coulomb_passes: int = 0
@@ -93,11 +97,8 @@ def potential(net: Network, load: np.ndarray, x: np.ndarray, rotations: bool = F
 
 
 class _Problem:
-    """Ψ, its gradient and Hessian for fixed stick/slip states.
-
-    With ``geometric`` the pair overlaps follow the exact geometry, α = R_a + R_b − |r|
-    with r = x_b − x_a, so the Hessian carries the geometric stiffness
-    −kn α/|r| (I − n nᵀ) of every closed pair; walls are planar facets, exact as they are."""
+    """Ψ, its gradient and Gauss–Newton Hessian for fixed stick/slip states, the pairs'
+    overlaps linearised or (``geometric``) exact."""
 
     def __init__(self, net: Network, load: np.ndarray, rotations: bool, geometric: bool):
         self.net, self.rotations = net, rotations
@@ -108,6 +109,8 @@ class _Problem:
         self.pair = np.flatnonzero(~net.is_wall) if geometric and net.branch is not None else np.zeros(0, int)
         if len(self.pair):
             self.reach = net.overlap[self.pair] + np.linalg.norm(net.branch[self.pair], axis=1)
+        self.pattern = Pattern(net, rotations)
+        self.kt = None
         if rotations:
             self.bt = net.tangential_operator()
             self.gamma0 = net.wall_slip().ravel()
@@ -115,9 +118,8 @@ class _Problem:
 
     def set_stick(self, stick: np.ndarray, slip_force: np.ndarray):
         """Tangential springs on ``stick`` contacts; ``slip_force`` (m, 3) on a for the others."""
-        kt = np.repeat(self.net.kt * stick, 3)
-        self.kt_rows = kt
-        self.tt = (self.bt.T @ sp.diags(kt) @ self.bt).tocsr()
+        self.kt = self.net.kt * stick
+        self.kt_rows = np.repeat(self.kt, 3)
         self.extra = -(self.bt.T @ (slip_force * ~stick[:, None]).ravel())
 
     def _geometry(self, x):
@@ -149,41 +151,22 @@ class _Problem:
         gap, bn, _ = self._geometry(x)
         g = bn.T @ (self.net.kn * np.maximum(gap, 0.0)) - self.load - self.extra
         if self.rotations:
-            g += self.tt @ x + self.bt.T @ (self.kt_rows * self.gamma0)
+            g += self.bt.T @ (self.kt_rows * (self.gamma0 + self.bt @ x))
         return g
 
-    def hessians(self, x, active) -> tuple[sp.csr_matrix, sp.csr_matrix | None]:
-        """(Gauss–Newton Hessian, exact Hessian or None without geometric terms)."""
-        gap, bn, pairs = self._geometry(x)
-        h = bn.T @ sp.diags(self.net.kn * active) @ bn
-        if self.rotations:
-            h = h + self.tt
-        h = h.tocsr()
+    def hessian(self, x, active) -> np.ndarray:
+        """The Gauss–Newton Hessian's values in :attr:`pattern`: the springs of the active
+        contacts along the normals at x (the stored ones for the linear network; with the
+        exact geometry, the pairs' present branches). It leaves out the geometric
+        stiffness −kn α/|r| (I − n nᵀ) of a compressed pair (about 1e-3 kn here), so it
+        stays positive definite and the Newton steps converge at that rate."""
+        _, _, pairs = self._geometry(x)
+        net = self.net
         if pairs is None:
-            return h, None
-        normal, length = pairs
-        c = self.pair
-        coef = self.net.kn[c] * np.maximum(gap[c], 0.0) / length
-        block = coef[:, None, None] * (np.eye(3)[None] - normal[:, :, None] * normal[:, None, :])
-        return h, (h - _pair_matrix(self.net.a[c], self.net.b[c], block, h.shape[0])).tocsr()
-
-
-def _pair_matrix(a: np.ndarray, b: np.ndarray, block: np.ndarray, size: int) -> sp.csr_matrix:
-    """Σ_c (e_a − e_b)(e_a − e_b)ᵀ ⊗ block_c over the translational dofs."""
-    k = np.arange(3)
-    rows, cols, data = [], [], []
-    for p, q, sign in ((a, a, 1.0), (b, b, 1.0), (a, b, -1.0), (b, a, -1.0)):
-        rows.append((3 * p[:, None, None] + k[None, :, None] + 0 * k[None, None, :]).ravel())
-        cols.append((3 * q[:, None, None] + 0 * k[None, :, None] + k[None, None, :]).ravel())
-        data.append(sign * block.ravel())
-    return sp.csr_matrix((np.concatenate(data), (np.concatenate(rows), np.concatenate(cols))), shape=(size, size))
-
-
-def _diagonal_blocks(h: sp.csr_matrix) -> np.ndarray:
-    """The 3 × 3 diagonal blocks of h, shape (dofs/3, 3, 3)."""
-    nb = h.shape[0] // 3
-    idx = 3 * np.arange(nb)[:, None] + np.arange(3)
-    return np.asarray(h[idx.repeat(3, 1).ravel(), np.tile(idx, (1, 3)).ravel()]).reshape(nb, 3, 3)
+            return self.pattern.values(net.kn * active, self.kt)
+        normals = net.normal.copy()
+        normals[self.pair] = pairs[0]
+        return self.pattern.values(net.kn * active, self.kt, normals)
 
 
 def _held_dofs(h: sp.csr_matrix, net: Network, active: np.ndarray, rotations: bool) -> np.ndarray:
@@ -192,7 +175,7 @@ def _held_dofs(h: sp.csr_matrix, net: Network, active: np.ndarray, rotations: bo
     A dof with no stiffness of its own is held; a block that is still singular
     (e.g. one oblique contact) is held whole; so are clusters that reach no wall
     through closed contacts (their rigid motion is free)."""
-    blocks = _diagonal_blocks(h)
+    blocks = diagonal_blocks(h)
     d = np.einsum("kii->ki", blocks)
     scale = d.max(axis=1)
     held = ~(d > RANK_TOLERANCE * scale[:, None])
@@ -218,134 +201,6 @@ def _held_dofs(h: sp.csr_matrix, net: Network, active: np.ndarray, rotations: bo
     return held.ravel()
 
 
-class LinearSolver:
-    """H_ff dx = r on the free dofs: a sparse factorisation ("direct": MUMPS LDLᵀ through
-    PETSc; "superlu": scipy's SuperLU), or block-Jacobi CG ("cg").
-
-    A factorisation is reused while (active, pinned) repeat. When they change, the last
-    factorisation first preconditions CG on the new matrix (a few contacts opened or
-    closed are a low-rank change, so this takes a few iterations); only if that fails
-    to converge in RECYCLE_ITERATIONS is the new matrix factorised."""
-
-    def __init__(self, kind: str, cg_tolerance: float, pivot: float = 0.0):
-        self.kind, self.cg_tolerance, self.pivot = kind, cg_tolerance, pivot
-        self.key, self.factor, self.shape = None, None, None
-        self.factorisations = self.iterations = 0
-        self.factor_time = 0.0        # s spent factorising, summed
-        self.memory_mb = 0            # MUMPS' memory for the largest factorisation (INFOG(22), MB)
-
-    def stale(self):
-        """The matrices change (a new network): keep the factorisation, as a preconditioner only."""
-        self.key = None
-
-    def solve(self, h: sp.csr_matrix, r: np.ndarray, key: bytes) -> np.ndarray:
-        """The step; raises :class:`Mechanism` when h is singular for this right-hand side."""
-        if self.kind == "cg":
-            return self._cg(h, r, self._block_jacobi(h), self.cg_tolerance)
-        dx = None
-        if key != self.key and self.factor is not None and self.shape == h.shape:
-            dx = self._cg(h, r, spla.LinearOperator(h.shape, self.factor), RECYCLE_TOLERANCE, RECYCLE_ITERATIONS)
-        if dx is None:
-            if key != self.key:
-                t = time.perf_counter()
-                self.factor = _MumpsFactor(h) if self.kind == "direct" else _superlu(h, self.pivot)
-                self.factor_time += time.perf_counter() - t
-                self.memory_mb = max(self.memory_mb, getattr(self.factor, "memory_mb", 0))
-                self.key, self.shape = key, h.shape
-                self.factorisations += 1
-            dx = self.factor(r)
-        if not np.all(np.isfinite(dx)):
-            raise Mechanism("the stiffness matrix is numerically singular")
-        return dx
-
-    @staticmethod
-    def _block_jacobi(h: sp.csr_matrix) -> spla.LinearOperator:
-        nb = h.shape[0] // 3
-        inverse = np.linalg.inv(_diagonal_blocks(h))
-        return spla.LinearOperator(h.shape, lambda v: np.einsum("kij,kj->ki", inverse, v.reshape(nb, 3)).ravel())
-
-    def _cg(self, h, r, precondition, tolerance, max_iterations=None):
-        """Preconditioned CG to ``tolerance``; if it does not converge, None when
-        ``max_iterations`` is given, else raises Mechanism."""
-        count = [0]
-
-        def tick(_):
-            count[0] += 1
-
-        dx, info = spla.cg(h, r, tol=tolerance, atol=0.0, M=precondition,
-                           maxiter=max_iterations or min(20 * h.shape[0], CG_MAX_ITERATIONS), callback=tick)
-        self.iterations += count[0]
-        if info == 0:
-            return dx
-        if max_iterations:
-            return None
-        raise Mechanism(f"CG did not converge in {count[0]} iterations")
-
-
-def _superlu(h: sp.csr_matrix, pivot: float):
-    """SuperLU with a symmetric ordering; threshold pivoting keeps an indefinite h (the
-    exact Hessian of a compressed network) stable."""
-    try:
-        lu = spla.splu(h.tocsc(), permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=pivot,
-                       options={"SymmetricMode": True})
-    except RuntimeError:
-        raise Mechanism("the stiffness matrix is exactly singular") from None
-    return lu.solve
-
-
-class _MumpsFactor:
-    """MUMPS symmetric LDLᵀ of h (with pivoting, so an indefinite h is fine) on this rank,
-    through PETSc; called as ``factor(r)`` for h⁻¹ r.
-
-    Its PETSc objects are destroyed with it: dropping the Python wrappers alone left the
-    preconditioner and its factors allocated (petsc4py 3.18: 19 MB per factorisation of a
-    60k-dof tridiagonal matrix, 20 MB per solve of the 2k benchmark packing)."""
-
-    def __init__(self, h: sp.csr_matrix):
-        from petsc4py import PETSc
-
-        self.error = PETSc.Error
-        h = h.tocsr()
-        self.matrix = PETSc.Mat().createAIJ(size=h.shape, csr=(h.indptr, h.indices, h.data), comm=PETSc.COMM_SELF)
-        self.matrix.setOption(PETSc.Mat.Option.SYMMETRIC, True)
-        self.ksp = PETSc.KSP().create(PETSc.COMM_SELF)
-        self.ksp.setOperators(self.matrix)
-        self.ksp.setType("preonly")
-        self.pc = self.ksp.getPC()
-        self.pc.setType("cholesky")
-        self.pc.setFactorSolverType("mumps")
-        self.rhs, self.x = self.matrix.createVecLeft(), self.matrix.createVecRight()
-        try:
-            self.ksp.setUp()
-        except PETSc.Error:
-            raise Mechanism("the stiffness matrix is exactly singular") from None
-        self.factor = factor = self.pc.getFactorMatrix()
-        status = factor.getMumpsInfog(1)
-        if status < 0 and status != MUMPS_SINGULAR:
-            raise EquilibriumError(f"MUMPS failed on {h.shape[0]} dofs: INFOG(1) = {status}, INFOG(2) = "
-                                   f"{factor.getMumpsInfog(2)}" + (" (out of memory)" if status in MUMPS_MEMORY else ""))
-        self.memory_mb = factor.getMumpsInfog(22)
-
-    def __call__(self, r: np.ndarray) -> np.ndarray:
-        self.rhs.array[:] = r
-        try:
-            self.ksp.solve(self.rhs, self.x)
-        except self.error:
-            raise Mechanism("the stiffness matrix is singular (MUMPS solve failed)") from None
-        if self.ksp.getConvergedReason() < 0:
-            raise Mechanism("the stiffness matrix is singular (MUMPS factorisation failed)")
-        return self.x.array.copy()
-
-    def __del__(self):
-        for name in ("factor", "pc", "ksp", "matrix", "rhs", "x"):
-            if hasattr(self, name):
-                getattr(self, name).destroy()
-
-
-class Mechanism(Exception):
-    """The load drives a motion no contact resists (internal to the Newton loop)."""
-
-
 def _model_ratio(grad: np.ndarray, free: np.ndarray, normal_force: np.ndarray, radius: np.ndarray) -> float:
     """The model's unbalanced ratio: mean over particles of |residual force| (and of
     |residual torque|/R for eq. 3.1, whichever is larger) / mean closed-contact force."""
@@ -360,45 +215,12 @@ def _model_ratio(grad: np.ndarray, free: np.ndarray, normal_force: np.ndarray, r
     return float(size.mean(axis=1).max() / closed.mean())
 
 
-def _restrict(h: sp.csr_matrix, free: np.ndarray) -> sp.csr_matrix:
-    """h on the free dofs; held dofs get the row and column of the identity, so the size
-    and block structure stay and their step is exactly zero."""
-    keep = sp.diags(free.astype(float))
-    return (keep @ h @ keep + sp.diags((~free).astype(float))).tocsr()
-
-
-def _excluding(solve_with, rhs: np.ndarray, modes: np.ndarray | None) -> np.ndarray:
-    """H⁻¹ rhs with the rigid ``modes`` (k, dofs) excluded: the step minimises the
-    quadratic model subject to modesᵀ dx = 0 (a Schur complement on k extra solves)."""
-    y = solve_with(rhs)
+def _project(rhs: np.ndarray, modes: np.ndarray | None) -> np.ndarray:
+    """``rhs`` without its components along the rigid ``modes`` (k, dofs): their share of
+    the load goes to the container, which no step can take up."""
     if modes is None or not len(modes):
-        return y
-    z = np.column_stack([solve_with(q) for q in modes])
-    return y - z @ np.linalg.solve(modes @ z, modes @ y)
-
-
-def _trust_step(exact, h, free, rhs, grad, modes, limit, sol) -> np.ndarray | None:
-    """Newton step on the exact Hessian, shifted (Levenberg–Marquardt, scaled by the
-    Gauss–Newton diagonal) until it descends and moves no ball beyond ``limit``;
-    None if no shift up to LM_TRIES decades does."""
-    scale = sp.diags(np.where(free, np.maximum(h.diagonal(), 0.0), 0.0))
-    shift = 0.0
-    for _ in range(LM_TRIES):
-        # SuperLU with threshold pivoting: MUMPS' LDLᵀ of these indefinite matrices took
-        # 24 GB (delayed pivots) on a 10k frictional packing.
-        solver = LinearSolver("superlu", 0.0, pivot=0.1)
-        matrix = _restrict(exact + shift * scale, free)
-        try:
-            dx = _excluding(lambda r: solver.solve(matrix, r, b"exact"), rhs, modes)
-        except Mechanism:
-            dx = None
-        if dx is not None and np.all(np.isfinite(dx)) and np.dot(grad, dx) < 0 and \
-                np.all(np.linalg.norm(dx.reshape(-1, 3), axis=1) <= limit):
-            sol.shifted_steps += shift > 0
-            return dx
-        shift = 1e-3 if shift == 0.0 else 10 * shift
-    sol.gauss_newton_steps += 1
-    return None
+        return rhs
+    return rhs - modes.T @ np.linalg.lstsq(modes @ modes.T, modes @ rhs, rcond=None)[0]
 
 
 def _newton(p: _Problem, x: np.ndarray, settings: Settings, linear: LinearSolver, sol: Solution,
@@ -417,14 +239,16 @@ def _newton(p: _Problem, x: np.ndarray, settings: Settings, linear: LinearSolver
         if previous is not None:
             sol.active_set_changes += int(np.count_nonzero(active != previous))
         previous = active
-        h, exact = p.hessians(x, active)
-        free = ~(_held_dofs(h, net, active, settings.rotations) | np.repeat(unstable, 3))
+        h = p.hessian(x, active)
+        free = ~(_held_dofs(p.pattern.matrix(h), net, active, settings.rotations) | np.repeat(unstable, 3))
         grad = p.gradient(x)
         modes = None if rigid is None else rigid * free
         # The excluded modes carry their share of the load to the container: the
         # residual that counts is the rest.
         rest = grad if modes is None else grad - modes.T @ np.linalg.lstsq(modes @ modes.T, modes @ grad, rcond=None)[0]
         sol.model_ratio = _model_ratio(rest, free, net.kn * np.maximum(gap, 0.0), net.radius)
+        if np.isnan(sol.initial_model_ratio):
+            sol.initial_model_ratio = sol.model_ratio
         sol.pinned = np.flatnonzero(~free[:3 * n].reshape(n, 3).any(axis=1))
         sol.held_dofs = int(np.count_nonzero(~free))
         sol.unstable = int(np.count_nonzero(unstable[:n] | (unstable[n:] if settings.rotations else False)))
@@ -436,14 +260,11 @@ def _newton(p: _Problem, x: np.ndarray, settings: Settings, linear: LinearSolver
             return x
         sol.newton_iterations += 1
         rhs = np.where(free, -grad, 0.0)
-        dx = None if exact is None else _trust_step(exact, h, free, rhs, grad, modes, limit, sol)
-        if dx is None:
-            matrix, key = _restrict(h, free), active.tobytes() + free.tobytes()
-            try:
-                dx = _excluding(lambda r: linear.solve(matrix, r, key), rhs, modes)
-            except Mechanism as e:
-                sol.status, sol.message = "mechanism", f"{e}: the load drives a motion no contact resists"
-                return x
+        try:
+            dx = linear.step(p.pattern.hold(h, free), _project(rhs, modes))
+        except Mechanism as e:
+            sol.status, sol.message = "mechanism", f"{e}: the load drives a motion no contact resists"
+            return x
         move = np.linalg.norm(dx.reshape(-1, 3), axis=1)
         too_far = ~(move <= limit)
         if 0 < np.count_nonzero(too_far) <= OUTLIERS * len(limit):
@@ -475,13 +296,12 @@ def _newton(p: _Problem, x: np.ndarray, settings: Settings, linear: LinearSolver
 
 
 def solve(net: Network, force: np.ndarray, torque: np.ndarray | None = None,
-          settings: Settings = Settings(), rigid_modes: np.ndarray | None = None,
-          linear: LinearSolver | None = None) -> Solution:
+          settings: Settings = Settings(), rigid_modes: np.ndarray | None = None) -> Solution:
     """Minimise Ψ for the network under the unbalanced ``force`` (n, 3) (and ``torque``).
 
-    ``rigid_modes`` (k, dofs), in the layout of ΔU, are motions the container cannot resist (the spin of a frictionless packing in a round tube): they are
-    excluded from the increment, not stiffened. ``linear``, the solver of an earlier
-    solve on a similar network, lends its factorisation as a preconditioner."""
+    ``rigid_modes`` (k, dofs), in the layout of ΔU, are motions the container cannot
+    resist (the spin of a frictionless packing in a round tube): they are projected out
+    of the load, not stiffened."""
     t0 = time.perf_counter()
     rot = settings.rotations
     n = net.n
@@ -491,19 +311,17 @@ def solve(net: Network, force: np.ndarray, torque: np.ndarray | None = None,
     if not np.all(np.isfinite(load)) or not np.all(np.isfinite(net.overlap)):
         raise EquilibriumError("non-finite load or overlap in the network")
     sol = Solution(du=np.zeros((n, 3)), dtheta=np.zeros((n, 3)), status="converged")
-    if linear is None or linear.kind != settings.linear_solver:
-        linear = LinearSolver(settings.linear_solver, settings.cg_tolerance)
-    linear.stale()
-    counts = linear.factorisations, linear.iterations, linear.factor_time
     p = _Problem(net, load, rot, settings.geometric)
+    linear = LinearSolver(p.pattern, settings.linear_solver, settings.cg_tolerance)
     x = np.zeros(net.dofs(rot))
     rigid = None if rigid_modes is None or not len(rigid_modes) else np.asarray(rigid_modes, float)
     if n > 0:
         x = _newton(p, x, settings, linear, sol, rigid)
         if rot and net.m:
             x = _coulomb(p, x, settings, linear, sol, rigid)
-    sol.factorisations, sol.linear_iterations = linear.factorisations - counts[0], linear.iterations - counts[1]
-    sol.factor_time_s = linear.factor_time - counts[2]
+    sol.factorisations, sol.linear_iterations = linear.factorisations, linear.iterations
+    sol.factor_time_s, sol.symbolic = linear.factor_time, linear.symbolic
+    sol.memory_mb, sol.regularised = linear.memory_mb, linear.regularised
     if net.m:
         x[:3 * n] = shorten_freed(net, x[:3 * n].reshape(n, 3)).ravel()
     sol.du = x[:3 * n].reshape(n, 3)
@@ -546,7 +364,8 @@ def shorten_freed(net: Network, du: np.ndarray) -> np.ndarray:
 
 
 def trial_tangential_force(p: _Problem, x: np.ndarray) -> np.ndarray:
-    """Present tangential force plus kt·Δγ on every contact (m, 3) (N)."""
+    """Present tangential force plus kt·Δγ on every contact (m, 3) (N): the elastic
+    trial force, sliding contacts' too."""
     net = p.net
     gamma = (p.gamma0 + p.bt @ x).reshape(-1, 3)
     return net.tangential_force + net.kt[:, None] * gamma
@@ -554,7 +373,9 @@ def trial_tangential_force(p: _Problem, x: np.ndarray) -> np.ndarray:
 
 def _coulomb(p: _Problem, x: np.ndarray, settings: Settings, linear: LinearSolver, sol: Solution,
              rigid: np.ndarray | None) -> np.ndarray:
-    """Outer iteration: contacts beyond |V| ≤ μN slide at μN along their trial force."""
+    """Outer iteration: each pass, a contact whose trial force exceeds |V| ≤ μN (N of the
+    present state) slides at μN along its trial force, one whose trial force is within it
+    sticks; until the stick states repeat."""
     net = p.net
     stick = np.ones(net.m, dtype=bool)
     for k in range(settings.coulomb_passes + 1):
@@ -562,18 +383,16 @@ def _coulomb(p: _Problem, x: np.ndarray, settings: Settings, linear: LinearSolve
         trial = trial_tangential_force(p, x)
         size = np.linalg.norm(trial, axis=1)
         limit = net.friction * normal
-        over = stick & (size > limit * (1 + 1e-9) + 1e-300)
-        sol.slipping = int(np.count_nonzero(~stick | over))
-        if not over.any() or k == settings.coulomb_passes:
+        slides = size > limit * (1 + 1e-9) + 1e-300
+        sol.slipping = int(np.count_nonzero(slides))
+        if np.array_equal(~slides, stick) or k == settings.coulomb_passes:
             sol.coulomb_passes = k
             return x
-        stick &= ~over
+        stick = ~slides
         direction = trial / np.maximum(size, 1e-300)[:, None]
-        slide = limit[:, None] * direction - net.tangential_force
-        p.set_stick(stick, slide)
-        linear.stale()
+        p.set_stick(stick, limit[:, None] * direction - net.tangential_force)
         x = _newton(p, x, settings, linear, sol, rigid)
     return x
 
 
-__all__ = ["Settings", "Solution", "EquilibriumError", "LinearSolver", "solve", "potential"]
+__all__ = ["Settings", "Solution", "EquilibriumError", "solve", "potential"]

@@ -1,18 +1,28 @@
-"""The equilibrium accelerator: LIGGGHTS dynamics until the contact network stops
-changing, then the static equilibrium of that network, pushed back and verified.
+"""The equilibrium accelerator: the static equilibrium of the contact network, pushed
+back into LIGGGHTS, and LIGGGHTS' damped dynamics.
 
-One relaxation (:meth:`Accelerator.relax`) alternates
+Two ways to relax (:meth:`Accelerator.relax`), by ``trigger``:
 
-1. *dynamics*: LIGGGHTS steps, the contact set compared every ``window / CHECKS`` steps;
-2. once no contact was created or broken over ``window`` steps (the paper's trigger;
-   ``trigger_fraction`` > 0 tolerates that share of the contacts changing per check),
-   *solves*: velocities zeroed, contacts pulled (``run 0``), the incremental potential
-   minimised (:mod:`orchestrator.accelerator.equilibrium`, eq. 3.2 or 3.1; with ``geometric`` the
-   exact pair geometry first, then the paper's linearised network), positions pushed
-   back, and LIGGGHTS' own recomputed forces (another ``run 0``) give the unbalanced
-   ratio. A push LIGGGHTS finds no better is undone. Solves repeat until the ratio is
-   below the tolerance, the contact set changes or a push is undone (back to 1.), or a
-   solve gains less than a factor 2.
+- ``"push"`` (the default): one network solve at the start of every relaxation, i.e.
+  after each load or wall change (a piston move, a wall swap, a coupled increment),
+  pushed back and never undone, then damped LIGGGHTS dynamics to the tolerance. The
+  network solve is the coarse correction that carries the load change through the whole
+  packing at once; the dynamics are the smoother that removes what the linear network
+  got wrong (contacts made or lost, the near-floppy modes). The ratio is checked every
+  ``check_every`` steps.
+- ``"paper"``: the paper's trigger. LIGGGHTS dynamics until the contact network stops
+  changing (no contact created or broken over ``window`` steps, compared every
+  ``window / CHECKS`` steps; ``trigger_fraction`` > 0 tolerates that share of the
+  contacts changing per check), then solves, each pushed back and verified; a push
+  LIGGGHTS finds no better is undone. Solves repeat until the ratio is below the
+  tolerance, the contact set changes or a push is undone (back to the dynamics), or a
+  solve gains less than a factor 2.
+
+A solve: velocities zeroed, contacts and near contacts pulled (``run 0``), the
+incremental potential minimised (:mod:`orchestrator.accelerator.equilibrium`, eq. 3.2 or
+3.1; with ``geometric`` the exact pair geometry first, then the paper's linearised
+network), positions pushed back, and LIGGGHTS' own recomputed forces (another ``run 0``)
+give the unbalanced ratio.
 
 Unbalanced ratio: YADE's ``unbalancedForce``, the mean over particles of |net force|
 over the mean |contact force| (pair and wall contacts) (:func:`adapters.dem.unbalanced_ratio`),
@@ -39,7 +49,7 @@ import numpy as np
 
 from adapters.constants import SYMMETRY_WALL
 from adapters.dem import Dem, PairContacts, WallContacts, unbalanced_ratio
-from orchestrator.accelerator.equilibrium import EquilibriumError, LinearSolver, Settings, Solution, solve
+from orchestrator.accelerator.equilibrium import EquilibriumError, Settings, Solution, solve
 from orchestrator.accelerator.network import Network, network_from_contacts
 from orchestrator.case import AcceleratorSettings
 from orchestrator.contact import ContactModel
@@ -48,8 +58,9 @@ CHECKS = 4            # contact-set comparisons per trigger window
 INERTIA = 0.4         # solid sphere: I = 0.4 m R²
 NAN = float("nan")
 NEAR_SKIN = 0.1       # open pairs closer than this·R join the network, so the solve can close them
-GEOMETRIC_NEWTON = 6  # Newton steps allowed with the exact geometry before the linear network is tried
 MAX_STEP = 0.1        # a ball the solve would move more than this·R in a Newton step is held
+PROGRESS = 0.1        # a push whose solve did not converge is made if it cut the model's ratio by this
+WORSE = 3.0           # a push per load change is kept unless LIGGGHTS' ratio after it is this much higher
 # Every stage row has these fields (a dynamics check leaves the solver's at their defaults).
 STAGE_FIELDS = {"kind": "", "status": "", "message": "", "steps": 0, "contacts": 0,
                 "ratio_before": NAN, "ratio_after": NAN, "ratio_pushed": NAN, "network_changed": False,
@@ -57,19 +68,21 @@ STAGE_FIELDS = {"kind": "", "status": "", "message": "", "steps": 0, "contacts":
                 "active_set_changes": 0, "factorisations": 0, "cg_iterations": 0, "pinned": 0,
                 "held_dofs": 0, "unstable": 0, "slipping": 0, "geometric": False, "reverted": False,
                 "open_contacts": 0, "solve_time_s": 0.0, "factor_time_s": 0.0, "pull_time_s": 0.0,
-                "verify_time_s": 0.0, "factor_memory_mb": 0,
+                "verify_time_s": 0.0, "factor_memory_mb": 0, "symbolic": 0,
                 "model_ratio": NAN, "max_move_m": 0.0, "wall_time_s": 0.0, "elapsed_s": 0.0}
 
 
 @dataclass
 class Pulled:
-    """The state a solve starts from: particles at rest, LIGGGHTS' forces for it."""
+    """The state a solve starts from: particles at rest, LIGGGHTS' forces for it (the
+    contact set ``keys`` for the paper's trigger only)."""
     x: np.ndarray
     force: np.ndarray
     torque: np.ndarray
     network: Network
-    keys: frozenset
+    keys: frozenset | None
     ratio: float
+    contacts: int
 
 
 def contact_keys(pairs: PairContacts, walls: WallContacts) -> frozenset:
@@ -83,19 +96,19 @@ def _pair_keys(pairs: PairContacts) -> list[tuple[int, int]]:
     return list(zip(np.minimum(pairs.i, pairs.j).tolist(), np.maximum(pairs.i, pairs.j).tolist()))
 
 
-def _facet_keys(walls: WallContacts) -> list[tuple[int, int, int]]:
-    """(particle, mesh, triangle) per wall contact."""
-    return list(zip(walls.particle.tolist(), walls.mesh.tolist(), walls.triangle.tolist()))
+def _pair_codes(pairs: PairContacts) -> np.ndarray:
+    """One integer per pair contact, the same for (i, j) and (j, i)."""
+    return np.minimum(pairs.i, pairs.j) * 2 ** 32 + np.maximum(pairs.i, pairs.j)
 
 
-def _absent(keys: list, present: list) -> np.ndarray:
-    """Boolean mask of the ``keys`` not among ``present``."""
-    known = set(present)
-    return np.array([k not in known for k in keys], dtype=bool)
+def _facet_codes(walls: WallContacts) -> np.ndarray:
+    """One integer per wall contact: its particle, mesh and triangle."""
+    return (walls.particle * 2 ** 8 + walls.mesh) * 2 ** 32 + walls.triangle
 
 
-def static_ratio(dem: Dem) -> tuple[float, frozenset, PairContacts, WallContacts]:
-    """Unbalanced ratio at rest (see :meth:`Accelerator.measure`), contact set and lists."""
+def static_ratio(dem: Dem, keys: bool = True) -> tuple[float, frozenset | None, PairContacts, WallContacts]:
+    """Unbalanced ratio at rest (see :meth:`Accelerator.measure`), the contact set (if
+    ``keys``) and the contact lists."""
     v, w = dem.velocities(), dem.angular_velocities()
     dem.set_velocities(np.zeros_like(v))
     dem.set_angular_velocities(np.zeros_like(w))
@@ -103,7 +116,7 @@ def static_ratio(dem: Dem) -> tuple[float, frozenset, PairContacts, WallContacts
     ratio = unbalanced_ratio(dem.net_forces(), [pairs.force, walls.force])
     dem.set_velocities(v)
     dem.set_angular_velocities(w)
-    return ratio, contact_keys(pairs, walls), pairs, walls
+    return ratio, contact_keys(pairs, walls) if keys else None, pairs, walls
 
 
 class Accelerator:
@@ -117,7 +130,7 @@ class Accelerator:
         self.stages: list[dict] = []     # one row per dynamics check or solve
         self.observer = None             # observer(row, pairs, walls) after every stage
         self.last = None                 # contact lists of the last measure()
-        self.linear = LinearSolver(settings.linear_solver, Settings.cg_tolerance)   # its factorisation carries over
+        self.paper = settings.trigger == "paper"   # the contact set is compared: the paper's trigger
         self.t0 = time.perf_counter()
 
     # --- one solve -----------------------------------------------------------------
@@ -138,8 +151,8 @@ class Accelerator:
             np.r_[walls.overlap, near_walls[2]], mat.kn, mat.kt, mat.friction, wall_friction,
             np.r_[pairs.force_tangential, np.zeros((len(near_pairs[1]), 3))],
             np.r_[walls.force_tangential, np.zeros((len(near_walls[2]), 3))], stiffness)
-        return Pulled(x, force, torque, net, contact_keys(pairs, walls),
-                      unbalanced_ratio(force, [pairs.force, walls.force]))
+        return Pulled(x, force, torque, net, contact_keys(pairs, walls) if self.paper else None,
+                      unbalanced_ratio(force, [pairs.force, walls.force]), len(pairs) + len(walls))
 
     def near_contacts(self, radius: np.ndarray, pairs: PairContacts, walls: WallContacts):
         """Open contacts closer than NEAR_SKIN·R, so that the solve can close them.
@@ -154,10 +167,10 @@ class Accelerator:
             grown_pairs, grown_walls = dem.contacts()
         finally:
             dem.set_radii(radius)
-        new = _absent(_pair_keys(grown_pairs), _pair_keys(pairs))
+        new = ~np.isin(_pair_codes(grown_pairs), _pair_codes(pairs))
         i, j = grown_pairs.i[new], grown_pairs.j[new]
         pair_gap = grown_pairs.overlap[new] - NEAR_SKIN * (radius[i - 1] + radius[j - 1])
-        new = _absent(_facet_keys(grown_walls), _facet_keys(walls))
+        new = ~np.isin(_facet_codes(grown_walls), _facet_codes(walls))
         p = grown_walls.particle[new]
         wall_gap = grown_walls.overlap[new] - NEAR_SKIN * radius[p - 1]
         return (np.c_[i, j], pair_gap), (p, grown_walls.point[new].reshape(-1, 3), wall_gap, grown_walls.mesh[new])
@@ -180,23 +193,24 @@ class Accelerator:
         dem.set_velocities(np.zeros((n, 3)))
         dem.set_angular_velocities(np.zeros((n, 3)))
 
-    def measure(self) -> tuple[float, frozenset]:
-        """Unbalanced ratio of the present positions at rest, and the contact set.
+    def measure(self) -> tuple[float, frozenset | None]:
+        """Unbalanced ratio of the present positions at rest, and (the paper's trigger)
+        the contact set.
 
         Velocities are set to zero for LIGGGHTS' ``run 0`` and put back after it, so the
         ratio has no damping forces in it and the dynamics go on undisturbed."""
-        ratio, keys, *self.last = static_ratio(self.dem)
+        ratio, keys, *self.last = static_ratio(self.dem, keys=self.paper)
         return ratio, keys
 
-    def solve_once(self) -> tuple[dict, frozenset]:
+    def solve_once(self) -> tuple[dict, frozenset | None]:
         """Pull, solve, push, verify: one stage row and the contact set after it.
 
-        A push that LIGGGHTS finds no better than the state before is undone. With the
-        exact geometry first, the paper's linearised network is then tried on the same
-        pulled state."""
+        With the paper's trigger a push that LIGGGHTS finds no better than the state
+        before is undone (and with the exact geometry first, the paper's linearised network
+        is then tried on the same pulled state); a push per load change is kept."""
         t = time.perf_counter()
         state = self.pull()
-        row = {"kind": "solve", "ratio_before": state.ratio, "contacts": len(state.keys),
+        row = {"kind": "solve", "ratio_before": state.ratio, "contacts": state.contacts,
                "pull_time_s": time.perf_counter() - t}
         for geometric in ((True, False) if self.settings.geometric else (False,)):
             row, keys = self._attempt(state, geometric, row)
@@ -204,15 +218,14 @@ class Accelerator:
                 break
         return self._stage(row, t), keys
 
-    def _attempt(self, state: Pulled, geometric: bool, row: dict) -> tuple[dict, frozenset]:
+    def _attempt(self, state: Pulled, geometric: bool, row: dict) -> tuple[dict, frozenset | None]:
         s = self.settings
         row = {**row, "geometric": geometric, "reverted": False}
         try:
             sol = solve(state.network, state.force, state.torque,
                         Settings(rotations=s.mode == "eq3.1", linear_solver=s.linear_solver,
-                                 geometric=geometric, max_step=MAX_STEP,
-                                 max_newton=GEOMETRIC_NEWTON if geometric else Settings.max_newton),
-                        self.rigid_modes(state), self.linear)
+                                 geometric=geometric, max_step=MAX_STEP, max_newton=s.max_newton),
+                        self.rigid_modes(state))
         except EquilibriumError as e:
             return {**row, "status": "error", "message": str(e), "ratio_after": state.ratio}, state.keys
         row.update(status=sol.status, message=sol.message, newton_iterations=sol.newton_iterations,
@@ -221,16 +234,23 @@ class Accelerator:
                    unstable=sol.unstable, slipping=sol.slipping, open_contacts=sol.open_contacts,
                    solve_time_s=row.get("solve_time_s", 0.0) + sol.solve_time_s, model_ratio=sol.model_ratio,
                    factor_time_s=row.get("factor_time_s", 0.0) + sol.factor_time_s,
-                   factor_memory_mb=self.linear.memory_mb,
+                   factor_memory_mb=sol.memory_mb, symbolic=row.get("symbolic", 0) + sol.symbolic,
                    max_move_m=float(np.abs(sol.du).max(initial=0.0)))
-        if sol.status != "converged":
+        progress = sol.status == "converged" or sol.model_ratio < PROGRESS * sol.initial_model_ratio
+        if (self.paper and sol.status != "converged") or not progress:
             return {**row, "ratio_after": state.ratio, "reverted": True}, state.keys
         t = time.perf_counter()
         self.push(state, sol)
         ratio, keys = self.measure()
         row["verify_time_s"] = row.get("verify_time_s", 0.0) + time.perf_counter() - t
-        row.update(ratio_after=ratio, ratio_pushed=ratio, network_changed=keys != state.keys,
-                   contacts_created=len(keys - state.keys), contacts_broken=len(state.keys - keys))
+        row.update(ratio_after=ratio, ratio_pushed=ratio)
+        if not self.paper and ratio <= WORSE * state.ratio:
+            return row, keys
+        if not self.paper:          # the network was no model of this packing: back to where it was
+            self.dem.set_positions(state.x)
+            return {**row, "reverted": True, "ratio_after": state.ratio}, keys
+        row.update(network_changed=keys != state.keys, contacts_created=len(keys - state.keys),
+                   contacts_broken=len(state.keys - keys))
         if ratio >= state.ratio:
             self.dem.set_positions(state.x)
             return {**row, "reverted": True, "ratio_after": state.ratio, "network_changed": False}, state.keys
@@ -251,8 +271,10 @@ class Accelerator:
     # --- the relaxation ----------------------------------------------------------
 
     def relax(self, max_steps: int, label: str = "relax", max_time: float = math.inf) -> dict:
-        """Dynamics and solves until the ratio is at most the tolerance, or ``max_steps``
-        LIGGGHTS steps or ``max_time`` seconds have passed."""
+        """Dynamics and solves (the module docstring) until the ratio is at most the
+        tolerance, or ``max_steps`` LIGGGHTS steps or ``max_time`` seconds have passed."""
+        if not self.paper:
+            return self._push_and_smooth(max_steps, label, max_time)
         s = self.settings
         chunk = max(1, s.window // CHECKS)
         steps = stable = 0
@@ -276,6 +298,28 @@ class Accelerator:
             keys = now
         return {"ratio": ratio, "converged": ratio <= s.tolerance, "steps": steps}
 
+    def _push_and_smooth(self, max_steps: int, label: str, max_time: float) -> dict:
+        """One push, then damped dynamics to the tolerance, the ratio checked every
+        check_every steps."""
+        s = self.settings
+        steps, start = 0, time.perf_counter()
+        ratio, _ = self.measure()
+        if ratio > s.tolerance:
+            row, _ = self.solve_once()
+            ratio = row["ratio_after"]
+            self.say(f"{label}: {s.mode} push: ratio {row['ratio_before']:.3e} -> {ratio:.3e}, "
+                     f"{row['newton_iterations']} Newton steps, {row['factorisations']} factorisations, "
+                     f"{row['solve_time_s']:.2f} s, {row['status']}")
+        while ratio > s.tolerance and steps < max_steps and time.perf_counter() - start < max_time:
+            t = time.perf_counter()
+            chunk = min(s.check_every, max_steps - steps)
+            self.dem.run(chunk)
+            steps += chunk
+            ratio, _ = self.measure()
+            self._stage({"kind": "dynamics", "steps": chunk, "ratio_after": ratio, "contacts": len(self.last[0])
+                         + len(self.last[1])}, t)
+        return {"ratio": ratio, "converged": ratio <= s.tolerance, "steps": steps}
+
     def _solves(self, label: str, ratio: float, keys: frozenset) -> tuple[float, frozenset]:
         for _ in range(self.settings.max_pushes):
             row, keys = self.solve_once()
@@ -294,6 +338,11 @@ class Accelerator:
 
     def settings_block(self) -> dict:
         s = self.settings
+        if not self.paper:
+            return {**s.dict(), "max_step": MAX_STEP,
+                    "relaxation": f"one network push per relaxation, then damped LIGGGHTS dynamics, the ratio "
+                                  f"checked every {s.check_every} steps"}
         return {**s.dict(), "max_step": MAX_STEP,
-                "trigger": f"at most {s.trigger_fraction:g} of the contacts created or broken per check, over "
-                           f"{s.window} LIGGGHTS steps (checked every {max(1, s.window // CHECKS)} steps)"}
+                "relaxation": f"the paper's trigger: at most {s.trigger_fraction:g} of the contacts created or "
+                              f"broken per check, over {s.window} LIGGGHTS steps (checked every "
+                              f"{max(1, s.window // CHECKS)} steps)"}

@@ -25,17 +25,28 @@ class CompressScene(FillerScene):
         self.fill()
         self.settle("settle")
 
-    def open(self, piston_at: float | None = None, point=None):
-        """Walls (the piston at x = ``piston_at``, default the tube end) and LIGGGHTS."""
+    def open(self, piston_at: float | None = None, point=None, restart: Path | None = None):
+        """Walls (the piston at x = ``piston_at``, default the tube end) and LIGGGHTS (its
+        balls those of the checkpoint ``point`` or of the LIGGGHTS ``restart`` file)."""
         self.out.mkdir(parents=True, exist_ok=True)
-        self.open_dem(self.write_walls(self.case.tube.straight_length if piston_at is None else piston_at), point)
+        walls = self.write_walls(self.case.tube.straight_length if piston_at is None else piston_at)
+        smooth = self.case.tube.bore == "smooth"
+        self.open_dem(walls, point, restart, bore=self.case.tube.bore_radius if smooth else None)
 
-    def start_from(self, x: np.ndarray, diameter: float, piston_at: float):
-        """Instead of :meth:`initialise`: balls of ``diameter`` at the centres ``x`` (n, 3)
-        m, at rest, the piston's face at x = ``piston_at`` (m)."""
-        self.open(piston_at)
-        self.place(x, diameter)
+    def start_from(self, restart: Path, piston_at: float):
+        """Instead of :meth:`initialise`: the balls of a LIGGGHTS ``restart`` file (with
+        their contact histories), the piston's face at x = ``piston_at`` (m)."""
+        self.open(piston_at, restart=restart)
         self.balls = self.dem.lmp.natoms
+
+    def set_bore(self, radius: float):
+        """The rigid bore's radius (m) changed at once, the balls as they are."""
+        if self.case.tube.bore == "smooth":
+            self.dem.set_cylinder("tube", radius, self.contact.kn)
+        else:
+            tube = self.case.tube
+            path = self.write_meshes({"tube": tube_wall(radius, Centreline(tube.straight_length), tube.wall_segments)})
+            self.dem.swap_mesh("tube", path["tube"])
 
     def reopen(self, point):
         self.open(self.case.tube.straight_length - self.progress.stroke, point)
@@ -52,8 +63,8 @@ class CompressScene(FillerScene):
         tube = self.case.tube
         n, half = tube.wall_segments, self.case.half
         ri = tube.bore_radius
-        return self.write_meshes({"tube": self.bore_mesh(),
-                                  "bottom": disc(ri, [0, 0, 0], [1, 0, 0], n, half),
+        meshes = {"tube": self.bore_mesh()} if tube.bore == "faceted" else {}
+        return self.write_meshes({**meshes, "bottom": disc(ri, [0, 0, 0], [1, 0, 0], n, half),
                                   "piston": disc(ri, [piston_at, 0, 0], [-1, 0, 0], n, half)})
 
     def bore_mesh(self) -> TriMesh:

@@ -95,17 +95,19 @@ class FillerScene:
         """LIGGGHTS' box (xlo, xhi, ylo, yhi, zlo, zhi) in m."""
         raise NotImplementedError
 
-    def open_dem(self, walls: dict[str, Path], point=None):
-        """LIGGGHTS with the case's contact model, the contact computes, the walls and, if
-        the case asks for it, the accelerator; no particles yet, or those of the
-        checkpoint ``point``."""
+    def open_dem(self, walls: dict[str, Path], point=None, restart: Path | None = None, bore: float | None = None):
+        """LIGGGHTS with the case's contact model, the contact computes, the walls (and a
+        smooth bore of radius ``bore``, m) and, if the case asks for it, the accelerator;
+        no particles yet, or those of the checkpoint ``point`` or of a LIGGGHTS
+        ``restart`` file."""
         case, p, model = self.case, self.case.particles, self.contact
         lmp = Liggghts(self.comm, log=self.out / "liggghts.log", screen=self.out / "liggghts.screen")
         self.dem = Dem(lmp, wall_model="model hooke/stiffness tangential history",
                        wall_keywords="limitForce on", workdir=self.out)
         self.dem.run_template(
             "setup.in", processors="* * *", skin=0.2 * p.diameter,
-            box=new_box(*self.domain()) if point is None else from_restart(point.dem),
+            box=from_restart(point.dem) if point is not None else from_restart(restart) if restart is not None
+            else new_box(*self.domain()),
             **contact_properties(model.kn, model.kt, model.gamma, model.gamma_wall, model.friction,
                                  model.wall_friction),
             timestep=model.timestep, gravity=case.dem.gravity, thermo=case.dem.check_every)
@@ -115,6 +117,10 @@ class FillerScene:
                                            modes=None if case.half else tube_spin)
         self.dem.define_pair_computes()
         self.dem.set_walls(walls)
+        if bore is not None:
+            self.dem.set_cylinder("tube", bore, model.kn)
+        if restart is not None:
+            self.dem.refresh()
         if point is not None:
             # The run 0 every increment ends with (measure): it takes up the restart
             # file's last per-atom data (pair contact histories), without which LIGGGHTS

@@ -1,0 +1,206 @@
+"""The contact network's stiffness A K Aᵀ on a fixed nonzero pattern, and its sparse
+Cholesky factorisation.
+
+The pattern holds every contact's block of the network, open or closed, sticking or
+sliding, and the whole diagonal: a change of the active set (or of the stick states)
+changes values only. Each refactorisation is then numeric, the symbolic analysis (the
+ordering and the elimination tree) done once per pattern. Held dofs keep their place in
+the pattern (their rows and columns zeroed, a unit diagonal), so that holding a rattler
+does not change the pattern either. Units: SI (N/m; N·m/rad for rotations).
+"""
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from orchestrator.accelerator.network import Network, skew
+
+CG_MAX_ITERATIONS = 5000
+REGULARISATION = 1e-9    # of the mean diagonal: added where a factorisation finds the matrix singular
+
+
+class Mechanism(Exception):
+    """The load drives a motion no contact resists (internal to the Newton loop)."""
+
+
+class Pattern:
+    """The nonzero pattern of a network's stiffness (CSR ``indptr``, ``indices``, ``size``)
+    and where each contact's block lands in it."""
+
+    def __init__(self, net: Network, rotations: bool):
+        n, size = net.n, net.dofs(rotations)
+        k = np.arange(3)
+        self.net, self.rotations, self.size = net, rotations, size
+        self.pair = ~net.is_wall
+        other = np.where(self.pair, net.b, net.a)       # a wall's second body: no dofs, coefficient 0
+        normal_cols = np.concatenate([3 * net.a[:, None] + k, 3 * other[:, None] + k], axis=1)      # (m, 6)
+        blocks = [normal_cols]
+        if rotations:
+            blocks.append(np.concatenate([normal_cols, 3 * n + normal_cols], axis=1))                # (m, 12)
+        keys = [(c[:, :, None] * size + c[:, None, :]).ravel() for c in blocks]
+        diagonal = np.arange(size, dtype=np.int64) * (size + 1)
+        unique, inverse = np.unique(np.concatenate(keys + [diagonal]), return_inverse=True)
+        self.rows, self.indices = (unique // size).astype(np.int32), (unique % size).astype(np.int32)
+        self.indptr = np.searchsorted(self.rows, np.arange(size + 1)).astype(np.int32)
+        cut = np.cumsum([len(x) for x in keys])
+        self.normal_index = inverse[:cut[0]]
+        self.tangential_index = inverse[cut[0]:cut[-1]] if rotations else None
+        self.diagonal = inverse[cut[-1]:]
+        self.nnz = len(unique)
+
+    def values(self, kn: np.ndarray, kt: np.ndarray | None = None, normal: np.ndarray | None = None) -> np.ndarray:
+        """The matrix's values in the pattern: normal springs ``kn`` (m,) (0 for an open
+        contact) along the stored normals (or ``normal`` (m, 3)), and for rotations
+        tangential springs ``kt`` (m,) (0 for a sliding contact)."""
+        net = self.net
+        normal = net.normal if normal is None else normal
+        v = np.concatenate([normal, -normal * self.pair[:, None]], axis=1)
+        data = np.bincount(self.normal_index, (kn[:, None, None] * v[:, :, None] * v[:, None, :]).ravel(),
+                           minlength=self.nnz)
+        if self.rotations:
+            proj = np.eye(3)[None] - net.normal[:, :, None] * net.normal[:, None, :]
+            cross = skew(net.normal)
+            arm_a, arm_b = net.arms()
+            bt = np.concatenate([-proj, proj * self.pair[:, None, None], arm_a[:, None, None] * cross,
+                                 arm_b[:, None, None] * cross], axis=2)                                  # (m, 3, 12)
+            block = kt[:, None, None] * np.einsum("mri,mrj->mij", bt, bt)
+            data += np.bincount(self.tangential_index, block.ravel(), minlength=self.nnz)
+        return data
+
+    def hold(self, data: np.ndarray, free: np.ndarray) -> np.ndarray:
+        """``data`` with the held dofs (not ``free``) cut off: their rows and columns 0, their
+        diagonal 1, so that their step is exactly 0 for a 0 right-hand side."""
+        out = np.where(free[self.rows] & free[self.indices], data, 0.0)
+        out[self.diagonal[~free]] = 1.0
+        return out
+
+    def matrix(self, data: np.ndarray) -> sp.csr_matrix:
+        return sp.csr_matrix((data, self.indices, self.indptr), shape=(self.size, self.size))
+
+
+class LinearSolver:
+    """H dx = r for matrices of one :class:`Pattern`: a sparse Cholesky through PETSc,
+    CHOLMOD (``"cholmod"``) or MUMPS told the matrix is SPD (``"mumps"``), the symbolic
+    analysis once and a numeric factorisation per new set of values; or block-Jacobi CG
+    (``"cg"``). A matrix the factorisation finds singular (a floppy mode no hold caught)
+    is factorised again with REGULARISATION on its diagonal. Counts its factorisations,
+    their time and the regularised ones."""
+
+    def __init__(self, pattern: Pattern, kind: str = "cholmod", cg_tolerance: float = 1e-12):
+        self.pattern, self.kind, self.cg_tolerance = pattern, kind, cg_tolerance
+        self.factorisations = self.iterations = self.regularised = self.symbolic = 0
+        self.factor_time = 0.0
+        self.memory_mb = 0            # MUMPS' memory for the factorisation (INFOG(22), MB)
+        self.data = None
+        if kind == "cg":
+            return
+        from petsc4py import PETSc
+
+        PETSc.Options().setValue("mat_cholmod_print", 0)     # a singular matrix is handled here, not printed
+        self.petsc = PETSc
+        self.error = PETSc.Error
+        p = pattern
+        self.mat = PETSc.Mat().createAIJ(size=(p.size, p.size), csr=(p.indptr, p.indices, np.zeros(p.nnz)),
+                                         comm=PETSc.COMM_SELF)
+        self.mat.setOption(PETSc.Mat.Option.SPD, True)
+        self.rhs, self.x = self.mat.createVecLeft(), self.mat.createVecRight()
+        self.symbolic = 0
+        self._new_factor()
+
+    def _new_factor(self):
+        """A new Cholesky (its symbolic analysis at the next factorisation): after a failed
+        one, whose state the solver libraries do not all take up again."""
+        for name in ("pc", "ksp"):
+            if hasattr(self, name):
+                getattr(self, name).destroy()
+        self.ksp = self.petsc.KSP().create(self.petsc.COMM_SELF)
+        self.ksp.setType("preonly")
+        self.pc = self.ksp.getPC()
+        self.pc.setType("cholesky")
+        self.pc.setFactorSolverType(self.kind)
+        self.symbolic += 1
+
+    def step(self, data: np.ndarray, r: np.ndarray) -> np.ndarray:
+        """H⁻¹ r for the values ``data`` (the pattern's), factorised if they are new;
+        regularised where H is singular; raises Mechanism where even that fails."""
+        if self.data is None or not np.array_equal(data, self.data):
+            self.data = data
+            try:
+                self._factor(data)
+                return self.solve(r)
+            except Mechanism:
+                shifted = data.copy()
+                shifted[self.pattern.diagonal] += REGULARISATION * max(float(np.mean(data[self.pattern.diagonal])),
+                                                                       1e-300)
+                self.regularised += 1
+                if self.kind != "cg":
+                    self._new_factor()
+                self._factor(shifted)
+        return self.solve(r)
+
+    def _factor(self, data: np.ndarray):
+        """New values, factorised now (CG: kept for the solves)."""
+        self.matrix_data = data
+        if self.kind == "cg":
+            return
+        t = time.perf_counter()
+        p = self.pattern
+        self.mat.setValuesCSR(p.indptr, p.indices, data)
+        self.mat.assemble()
+        self.ksp.setOperators(self.mat)
+        try:
+            self.ksp.setUp()
+        except self.error:
+            raise Mechanism("the stiffness matrix is singular (the factorisation failed)") from None
+        if self.kind == "mumps":
+            self.memory_mb = max(self.memory_mb, self.pc.getFactorMatrix().getMumpsInfog(22))
+        self.factor_time += time.perf_counter() - t
+        self.factorisations += 1
+
+    def solve(self, r: np.ndarray) -> np.ndarray:
+        """H⁻¹ r for the values last factorised; raises Mechanism where H is singular."""
+        if self.kind == "cg":
+            dx = self._cg(self.pattern.matrix(self.matrix_data), r)
+        else:
+            self.rhs.array[:] = r
+            try:
+                self.ksp.solve(self.rhs, self.x)
+            except self.error:
+                raise Mechanism("the stiffness matrix is singular (the solve failed)") from None
+            if self.ksp.getConvergedReason() < 0:
+                raise Mechanism("the stiffness matrix is singular (the factorisation failed)")
+            dx = self.x.array.copy()
+        if not np.all(np.isfinite(dx)):
+            raise Mechanism("the stiffness matrix is numerically singular")
+        return dx
+
+    def _cg(self, h: sp.csr_matrix, r: np.ndarray) -> np.ndarray:
+        nb = h.shape[0] // 3
+        inverse = np.linalg.inv(diagonal_blocks(h))
+        precondition = spla.LinearOperator(h.shape, lambda v: np.einsum("kij,kj->ki", inverse, v.reshape(nb, 3)).ravel())
+        count = [0]
+
+        def tick(_):
+            count[0] += 1
+
+        dx, info = spla.cg(h, r, tol=self.cg_tolerance, atol=0.0, M=precondition,
+                           maxiter=min(20 * h.shape[0], CG_MAX_ITERATIONS), callback=tick)
+        self.iterations += count[0]
+        if info != 0:
+            raise Mechanism(f"CG did not converge in {count[0]} iterations")
+        return dx
+
+    def __del__(self):
+        for name in ("pc", "ksp", "mat", "rhs", "x"):
+            if hasattr(self, name):
+                getattr(self, name).destroy()
+
+
+def diagonal_blocks(h: sp.csr_matrix) -> np.ndarray:
+    """The 3 × 3 diagonal blocks of h, shape (dofs/3, 3, 3)."""
+    nb = h.shape[0] // 3
+    idx = 3 * np.arange(nb)[:, None] + np.arange(3)
+    return np.asarray(h[idx.repeat(3, 1).ravel(), np.tile(idx, (1, 3)).ravel()]).reshape(nb, 3, 3)
