@@ -12,7 +12,6 @@ s/√(|s|² + ε²) (ε = ``slip_regularisation``).
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np

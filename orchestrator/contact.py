@@ -28,11 +28,14 @@ def hertz_stiffness(young: float, poisson: float, diameter: float, mass: float, 
     return kn, kn * 2 * (1 - poisson) / (2 - poisson)
 
 
-def critical_timestep(mass: float, kn: float, kt: float, frictional: bool) -> float:
-    """sqrt(m / k) (s): Verlet's limit for the stiffest mode of a chain of balls, with
-    k = max(kn, 2.5 kt) where tangential springs act (the rotational mode of a sheared
-    ball), else k = kn."""
-    return math.sqrt(mass / (max(kn, 2.5 * kt) if frictional else kn))
+def critical_timestep(mass: float, kn: float, kt: float) -> float:
+    """sqrt(m / k) (s), k = max(kn, 2.5 kt): Verlet's limit for the stiffest mode of a chain
+    of balls, the rotational mode of a sheared ball (2.5 kt) included. The margin holds for
+    frictionless packings too, where it covers the dashpots: a ball's Z contacts damp it at
+    about Z γ, and the explicit damping needs Z γ dt ≲ 2 (with ζ = 0.7 and dt = 0.2
+    sqrt(m / kn) a 2k packing's ratio grew again after 3,000 steps; with this step it fell
+    steadily to 3e-7)."""
+    return math.sqrt(mass / max(kn, 2.5 * kt))
 
 
 @dataclass(frozen=True)
@@ -54,9 +57,8 @@ class ContactModel:
             kn, kt = p.kn, p.kt if p.kt is not None else p.kn
         else:
             kn, kt = hertz_stiffness(p.youngs_modulus, p.poisson_ratio, p.diameter, p.mass, p.characteristic_velocity)
-        frictional = p.friction > 0 or p.wall_friction > 0
         step = dem.timestep if dem.timestep is not None else \
-            dem.timestep_fraction * critical_timestep(p.mass, kn, kt, frictional)
+            dem.timestep_fraction * critical_timestep(p.mass, kn, kt)
         return cls(kn, kt, p.friction, p.wall_friction, p.mass, dem.damping, dem.viscous_damping, step)
 
     @property
@@ -66,7 +68,7 @@ class ContactModel:
 
     @property
     def critical_timestep(self) -> float:
-        return critical_timestep(self.mass, self.kn, self.kt, self.frictional)
+        return critical_timestep(self.mass, self.kn, self.kt)
 
     @property
     def gamma(self) -> float:

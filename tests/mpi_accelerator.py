@@ -22,7 +22,7 @@ def main():
     box = random_box(Path(sys.argv[1]), 120, 8e-3, R, grow=1.1, gravity=9.81)
     box.dem.run(1000)
     acc = box.accelerator("eq3.2", trigger="paper", tolerance=1e-9, window=40)
-    result = acc.relax(max_steps=400)
+    result = acc.relax(max_steps=1000)
     solves = [s for s in acc.stages if s["kind"] == "solve"]
     same = MPI.COMM_WORLD.allgather(box.dem.positions().tobytes())
     if MPI.COMM_WORLD.rank == 0:

@@ -25,7 +25,7 @@ def test_random_packing_reaches_1e_6_in_liggghts(frictionless_box):
     box = frictionless_box
     x0 = box.dem.positions()
     acc = box.accelerator("eq3.2", trigger="paper", tolerance=1e-9, window=40)
-    result = acc.relax(max_steps=400)
+    result = acc.relax(max_steps=1000)
     solves = [s for s in acc.stages if s["kind"] == "solve"]
     assert result["ratio"] <= 1e-6, acc.stages
     assert solves and solves[0]["ratio_before"] > 1e-6
@@ -123,7 +123,7 @@ def test_a_push_per_load_change_then_damped_dynamics(frictionless_box):
     fewer LIGGGHTS steps than damped dynamics alone from the same state need."""
     box = frictionless_box
     x0 = box.dem.positions()
-    acc = box.accelerator("eq3.2", tolerance=1e-5, check_every=20, geometric=True)
+    acc = box.accelerator("eq3.2", tolerance=1e-5, check_every=20, geometric=True, push_newton=8)
     result = acc.relax(max_steps=4000)
     solves = [s for s in acc.stages if s["kind"] == "solve"]
     assert len(solves) == 1 and acc.stages[0]["kind"] == "solve" and not solves[0]["reverted"]

@@ -10,7 +10,7 @@ import pytest
 import ufl
 from dolfinx import io
 
-from orchestrator.studies.fem_benchmarks import ELASTIC, NU, E
+from orchestrator.studies.fem_benchmarks import ELASTIC, E
 from fem.die import Die
 from fem.tube import Tube, TubeSetup
 from meshes.blank import INNER, Blank

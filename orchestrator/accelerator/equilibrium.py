@@ -53,7 +53,7 @@ class EquilibriumError(RuntimeError):
 @dataclass
 class Settings:
     rotations: bool = False           # eq. 3.1 (True) or eq. 3.2 (False)
-    linear_solver: str = "cholmod"    # "cholmod", "mumps" (sparse Cholesky) or "cg" (block-Jacobi CG)
+    linear_solver: str = "mumps"      # "mumps", "cholmod" (sparse Cholesky) or "cg" (block-Jacobi CG)
     tolerance: float = 1e-11          # model ratio: mean |residual| / mean contact force
     max_newton: int = 60
     max_step: float = 0.1             # trust radius: largest centre move per Newton step, fraction of R
@@ -233,7 +233,7 @@ def _newton(p: _Problem, x: np.ndarray, settings: Settings, linear: LinearSolver
     limit = settings.max_step * np.concatenate([net.radius, np.ones(n if settings.rotations else 0)])
     unstable = np.zeros(len(limit), dtype=bool)
     previous = None
-    for _ in range(settings.max_newton):
+    for iteration in range(settings.max_newton + 1):      # the last pass only measures the last step
         gap = p.gap(x)
         active = gap > 0
         if previous is not None:
@@ -258,10 +258,13 @@ def _newton(p: _Problem, x: np.ndarray, settings: Settings, linear: LinearSolver
         if sol.model_ratio <= settings.tolerance:
             sol.status = "converged"
             return x
+        if iteration == settings.max_newton:
+            sol.status = "max_iterations"
+            return x
         sol.newton_iterations += 1
         rhs = np.where(free, -grad, 0.0)
         try:
-            dx = linear.step(p.pattern.hold(h, free), _project(rhs, modes))
+            dx = linear.step(p.pattern.hold(h, free), _project(rhs, modes), singular=modes is not None)
         except Mechanism as e:
             sol.status, sol.message = "mechanism", f"{e}: the load drives a motion no contact resists"
             return x
@@ -291,7 +294,6 @@ def _newton(p: _Problem, x: np.ndarray, settings: Settings, linear: LinearSolver
                 sol.status = "line_search_failed"
                 return x
         x = x + t * dx
-    sol.status = "max_iterations"
     return x
 
 

@@ -224,7 +224,8 @@ class Accelerator:
         try:
             sol = solve(state.network, state.force, state.torque,
                         Settings(rotations=s.mode == "eq3.1", linear_solver=s.linear_solver,
-                                 geometric=geometric, max_step=MAX_STEP, max_newton=s.max_newton),
+                                 geometric=geometric, max_step=MAX_STEP,
+                                 max_newton=s.max_newton if self.paper else s.push_newton),
                         self.rigid_modes(state))
         except EquilibriumError as e:
             return {**row, "status": "error", "message": str(e), "ratio_after": state.ratio}, state.keys

@@ -83,13 +83,13 @@ class Pattern:
 
 class LinearSolver:
     """H dx = r for matrices of one :class:`Pattern`: a sparse Cholesky through PETSc,
-    CHOLMOD (``"cholmod"``) or MUMPS told the matrix is SPD (``"mumps"``), the symbolic
+    MUMPS told the matrix is SPD (``"mumps"``) or CHOLMOD (``"cholmod"``), the symbolic
     analysis once and a numeric factorisation per new set of values; or block-Jacobi CG
     (``"cg"``). A matrix the factorisation finds singular (a floppy mode no hold caught)
     is factorised again with REGULARISATION on its diagonal. Counts its factorisations,
     their time and the regularised ones."""
 
-    def __init__(self, pattern: Pattern, kind: str = "cholmod", cg_tolerance: float = 1e-12):
+    def __init__(self, pattern: Pattern, kind: str = "mumps", cg_tolerance: float = 1e-12):
         self.pattern, self.kind, self.cg_tolerance = pattern, kind, cg_tolerance
         self.factorisations = self.iterations = self.regularised = self.symbolic = 0
         self.factor_time = 0.0
@@ -123,23 +123,28 @@ class LinearSolver:
         self.pc.setFactorSolverType(self.kind)
         self.symbolic += 1
 
-    def step(self, data: np.ndarray, r: np.ndarray) -> np.ndarray:
+    def step(self, data: np.ndarray, r: np.ndarray, singular: bool = False) -> np.ndarray:
         """H⁻¹ r for the values ``data`` (the pattern's), factorised if they are new;
-        regularised where H is singular; raises Mechanism where even that fails."""
+        regularised where H is singular (from the start where the caller knows it is, a
+        rigid mode it projects out of r); raises Mechanism where even that fails."""
         if self.data is None or not np.array_equal(data, self.data):
             self.data = data
             try:
-                self._factor(data)
+                self._factor(self._regularised(data) if singular else data)
                 return self.solve(r)
             except Mechanism:
-                shifted = data.copy()
-                shifted[self.pattern.diagonal] += REGULARISATION * max(float(np.mean(data[self.pattern.diagonal])),
-                                                                       1e-300)
+                if singular:
+                    raise
                 self.regularised += 1
                 if self.kind != "cg":
                     self._new_factor()
-                self._factor(shifted)
+                self._factor(self._regularised(data))
         return self.solve(r)
+
+    def _regularised(self, data: np.ndarray) -> np.ndarray:
+        out = data.copy()
+        out[self.pattern.diagonal] += REGULARISATION * max(float(np.mean(data[self.pattern.diagonal])), 1e-300)
+        return out
 
     def _factor(self, data: np.ndarray):
         """New values, factorised now (CG: kept for the solves)."""

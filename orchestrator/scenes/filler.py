@@ -116,9 +116,9 @@ class FillerScene:
             self.accelerator = Accelerator(self.dem, model, case.accelerator, say=self.say,
                                            modes=None if case.half else tube_spin)
         self.dem.define_pair_computes()
-        self.dem.set_walls(walls)
-        if bore is not None:
+        if bore is not None:      # before the walls: after a restart nothing may come between their compute and a run
             self.dem.set_cylinder("tube", bore, model.kn)
+        self.dem.set_walls(walls)
         if restart is not None:
             self.dem.refresh()
         if point is not None:

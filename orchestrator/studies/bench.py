@@ -2,7 +2,9 @@
 load change against tuned pure-LIGGGHTS relaxation, side by side in one run.
 
 Packings (:data:`PACKINGS`): cases/compress.toml with a tube long enough for N balls,
-frictionless at 10k and 40k balls, μ = 0.05 (balls and walls) at 10k. Each is prepared
+frictionless at 10k and 40k balls, μ = 0.05 (balls and walls) at 10k, without gravity (as
+the elbow cases: the filler's weight is negligible against its contact forces, and a
+rattler's weight is a load no network holds). Each is prepared
 once per bore (:data:`BORES`: the faceted mesh as shipped; a smooth frictionless
 cylinder, LIGGGHTS' primitive wall) by :func:`prepare`: fill, settle, the piston pushed
 until it carries PRE_FORCE, relaxed to PRE_RATIO at rest; it is kept as a LIGGGHTS
@@ -60,8 +62,9 @@ SWEEP = [(zeta, c) for zeta in (0.3, 0.7) for c in (0.0, 1000.0, 3000.0)]
 TOLERANCES = (1e-3, 1e-4, 1e-5)
 REFERENCE = 1e-7
 CHECK_EVERY = 50           # LIGGGHTS steps between ratio checks, every method
-PRE_FORCE = 200.0          # N, piston force of the prepared state
+PRE_FORCE = 1000.0         # N, piston force of the prepared state (1.5 MPa: the elbow filler's order)
 PRE_RATIO = 1e-6           # the prepared state's ratio at rest
+PRE_TIME, PRE_CYCLE = 1800.0, 2000   # s allowed for reaching it, LIGGGHTS steps between its pushes
 PRE_STEP = 0.05e-3         # m, piston steps while preparing
 RAMP_STEP = 0.1e-3         # m, piston travel between force readings while it moves on
 APPROACH = 4.0             # speed factor while the piston carries under 1 % of PRE_FORCE
@@ -80,7 +83,7 @@ def case_for(packing: str, bore: str, damping: float = 0.5, viscous: float = 300
     data = copy.deepcopy(data)
     data["tube"].update(straight_length=f"{length * 1e3:.4f} mm", bore=bore)
     data["load"]["stroke"] = f"{0.1 * length * 1e3:.4f} mm"      # unused: the bench loads the packing itself
-    data["dem"].update(damping=damping, viscous_damping=viscous)
+    data["dem"].update(damping=damping, viscous_damping=viscous, gravity="0 m/s^2")   # as the elbow cases
     data["accelerator"] = {"mode": mode, "tolerance": tolerance, "check_every": CHECK_EVERY}
     return data
 
@@ -97,6 +100,11 @@ def prepare(packing: str, bore: str, out: Path, say) -> dict:
     say(f"preparing {packing} in the {bore} bore (kept in {restart})")
     scene = CompressScene(parse_case(case_for(packing, bore)), BASE_CASE, out / f"prepare-{packing}-{bore}")
     scene.initialise()
+    # The piston travels to the settled top, then on, its force read every RAMP_STEP, until
+    # it carries PRE_FORCE while moving (faster while it carries under 1 % of it), then
+    # settles; then on in steps until it carries PRE_FORCE to 2 PRE_FORCE at rest, on the
+    # column's measured stiffness (a long column is soft: fixed steps would take a hundred
+    # settles), each step followed by a settle.
     top = scene.dem.positions()[:, 0].max() + scene.case.particles.diameter / 2
     at = scene.case.tube.straight_length
     scene.move_piston(at - top, 0.5)
@@ -107,14 +115,35 @@ def prepare(packing: str, bore: str, out: Path, say) -> dict:
         at -= factor * RAMP_STEP
         force = scene.piston_force(scene.measure()["walls"])
         say(f"prepare {packing}-{bore}: piston at {at * 1e3:.3f} mm, force {force:.4g} N (moving)")
+    relax = scene.case.load.relax_time
+    force = scene.piston_force(scene.settle("prepare", min_time=relax)["walls"])
+    stiffness = None
+    while not PRE_FORCE <= force <= 2 * PRE_FORCE:
+        if stiffness is None or stiffness <= 0:
+            step = PRE_STEP if force < PRE_FORCE else -PRE_STEP
+        else:
+            aim = (1.2 * PRE_FORCE - force) / stiffness
+            step = math.copysign(min(max(abs(aim), PRE_STEP), 20 * PRE_STEP), aim)
+        before = force
+        scene.move_piston(step)
+        at -= step
+        force = scene.piston_force(scene.settle("prepare", min_time=relax)["walls"])
+        stiffness = (force - before) / step
+        say(f"prepare {packing}-{bore}: piston at {at * 1e3:.3f} mm, force {force:.4g} N (settled)")
     mode = "eq3.2" if PACKINGS[packing][1] == 0 else "eq3.1"
     accelerator = Accelerator(scene.dem, scene.contact, AcceleratorSettings(mode=mode, tolerance=PRE_RATIO,
-                                                                            check_every=CHECK_EVERY),
+                                                                            check_every=CHECK_EVERY, max_newton=10),
                               say=say, modes=tube_spin)
-    result = accelerator.relax(10 ** 7, f"prepare {packing}-{bore}", max_time=1800.0)
+    start, steps = time.perf_counter(), 0
+    while time.perf_counter() - start < PRE_TIME:       # a push every PRE_CYCLE steps
+        result = accelerator.relax(PRE_CYCLE, f"prepare {packing}-{bore}", max_time=PRE_TIME)
+        steps += result["steps"]
+        say(f"prepare {packing}-{bore}: ratio {result['ratio']:.2e} at rest after {steps} steps")
+        if result["converged"]:
+            break
     ratio, _, pairs, walls = static_ratio(scene.dem, keys=False)
     say(f"prepare {packing}-{bore}: piston {scene.piston_force(walls):.4g} N at {at * 1e3:.3f} mm, ratio "
-        f"{ratio:.2e} at rest after {result['steps']} steps")
+        f"{ratio:.2e} at rest after {steps} steps")
     scene.write_restart(restart)
     scene.close()
     state = {"piston_at": at, "ratio": ratio, "mean_overlap": float(pairs.overlap.mean()),

@@ -1,44 +1,18 @@
-"""Case files: TOML with units, validated into typed settings in SI (m, kg, s, N, Pa, rad).
-
-Every dimensional value is a string of a number and a unit ("30 mm", "193 GPa"),
-converted to SI with pint; anything else (arithmetic, a unit alone) is refused before pint
-evaluates it. Types are strict: a float is not an integer, a boolean is no number. Errors
-name the field, the value and the allowed range or unit; files that are not case files
-(too large, not UTF-8 text, not TOML, not a regular file) are refused with one line.
-"""
+"""The case format: one pydantic section per TOML section, values in SI (m, kg, s, N,
+Pa, rad), each field's range and unit, the checks across sections and the values derived
+from them. Quantities are read by :mod:`orchestrator.case.quantities`, files by
+:mod:`orchestrator.case.files`."""
 from __future__ import annotations
 
 import math
 import os
-import re
-import stat
-import tomllib
-import typing
-from pathlib import Path
 from typing import Literal, Optional
 
-import pint
-import pydantic
 from pydantic import BaseModel, Field, root_validator, validator
 
+from orchestrator.case.quantities import quantity, strict
 from orchestrator.contact import ContactModel
 
-UREG = pint.UnitRegistry()
-SI_UNITS = {"m": "length", "kg/m^3": "density", "N/m": "stiffness", "Pa": "pressure",
-            "s": "time", "m/s": "velocity", "m/s^2": "acceleration", "rad": "angle",
-            "N/m^3": "stiffness per area"}
-EXAMPLES = {"m": "30 mm", "kg/m^3": "7800 kg/m^3", "N/m": "2e5 N/m", "Pa": "193 GPa",
-            "s": "1e-6 s", "m/s": "0.5 m/s", "m/s^2": "9.81 m/s^2", "rad": "90 deg",
-            "N/m^3": "1e10 N/m^3"}
-# A quantity as the case writes it: a decimal number, then a unit of words with small
-# integer powers joined by spaces, * or / (e.g. "7.8 g/cm^3", "1e13 N/m^3").
-_NUMBER = r"[+-]?(?:\d+(?:\.\d*)?|\.\d+)(?:[eE][+-]?\d{1,3})?"
-_WORD = r"[A-Za-zµμ°]+(?:\^[+-]?\d)?"
-QUANTITY = re.compile(rf"\s*({_NUMBER})\s*({_WORD}(?:\s*[*/]\s*{_WORD}|\s+{_WORD})*)\s*")
-UNITLESS = re.compile(rf"\s*{_NUMBER}\s*")
-MAX_QUANTITY = 64            # characters of a quantity string
-MAX_CASE_BYTES = 256 * 1024  # a case file is a few kB
-MAX_MESSAGES = 20            # problems listed before "... and N more"
 # Memory per ball of a run: LIGGGHTS with its contact lists gathered took 1.8 kB per ball
 # (settles of 5k and 40k balls: 184 and 247 MB at most), doubled for the outputs and
 # temporaries; the accelerator's factor adds about 12 bytes per nonzero of L, ~1,000 per
@@ -66,82 +40,6 @@ def max_balls(accelerated: bool = False) -> int:
     and ACCELERATOR_BALL_BYTES more with the accelerator)."""
     per_ball = BALL_BYTES + (ACCELERATOR_BALL_BYTES if accelerated else 0)
     return int(0.5 * os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES") / per_ball)
-
-
-class CaseError(ValueError):
-    """A case file that cannot be run; ``messages`` lists the problems found (at most
-    MAX_MESSAGES, then how many more)."""
-
-    def __init__(self, messages: list[str]):
-        if len(messages) > MAX_MESSAGES:
-            messages = messages[:MAX_MESSAGES] + [f"... and {len(messages) - MAX_MESSAGES} more problems"]
-        super().__init__("\n".join(messages))
-        self.messages = messages
-
-
-def _a(kind: str) -> str:
-    return ("an " if kind[0] in "aeiou" else "a ") + kind
-
-
-def quantity(value, unit: str) -> float:
-    """``value`` ("30 mm") converted to the SI ``unit`` ("m"); raises ValueError with the
-    reason. A bare number is taken as radians for an angle only."""
-    kind, example = SI_UNITS[unit], EXAMPLES[unit]
-    if isinstance(value, bool) or not isinstance(value, (str, int, float)):
-        raise ValueError(f"expected {_a(kind)} with a unit, e.g. \"{example}\"")
-    if isinstance(value, str) and len(value) > MAX_QUANTITY:
-        raise ValueError(f"a quantity of {len(value):,} characters: write a number and a unit, e.g. \"{example}\"")
-    if not isinstance(value, str) or UNITLESS.fullmatch(value):
-        if unit != "rad":
-            raise ValueError(f"missing unit: expected {_a(kind)}, e.g. \"{example}\"")
-        number, text = float(value), "rad"
-    else:
-        match = QUANTITY.fullmatch(value)
-        if match is None:
-            raise ValueError(f"cannot read \"{value[:MAX_QUANTITY]}\" as {_a(kind)}: write a number and a unit, "
-                             f"e.g. \"{example}\"")
-        number, text = float(match.group(1)), match.group(2)
-    if not math.isfinite(number):
-        raise ValueError(f"{value!r} is not a finite number")
-    try:
-        q = UREG.Quantity(number, text)
-    except (pint.errors.PintError, ValueError, TypeError, AttributeError):
-        raise ValueError(f"unknown unit \"{text}\": expected {_a(kind)}, e.g. \"{example}\"") from None
-    try:
-        si = float(q.to(unit).magnitude)
-    except pint.errors.DimensionalityError:
-        raise ValueError(f"unit \"{q.units:~}\" is not {_a(kind)} (expected e.g. \"{example}\")") from None
-    if not math.isfinite(si):
-        raise ValueError(f"{value!r} is not a finite {kind} in SI")
-    return si
-
-
-def strict(value, field):
-    """``value`` of a field that has no unit, if its TOML type is the field's: a boolean
-    only for a switch, an integer only for a count (not 2.5, not true), a number for a
-    number (not "0.5", not true), a string for a choice, a list for a list."""
-    kind = field.type_
-    if field.shape != 1:
-        if not isinstance(value, list):
-            raise ValueError("expected a list, e.g. [\"wrinkle\"]")
-        return value
-    if typing.get_origin(kind) is Literal:
-        choices = typing.get_args(kind)
-        if not isinstance(value, str):
-            raise ValueError(f"expected one of {', '.join(repr(c) for c in choices)}")
-        return value
-    if not isinstance(kind, type):
-        return value
-    if issubclass(kind, bool):
-        if not isinstance(value, bool):
-            raise ValueError("expected true or false")
-    elif issubclass(kind, int):
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ValueError("expected a whole number")
-    elif issubclass(kind, float):
-        if isinstance(value, bool) or not isinstance(value, (int, float)):
-            raise ValueError("expected a number")
-    return value
 
 
 def Q(unit: str, default=..., **limits):
@@ -261,8 +159,9 @@ class AcceleratorSettings(Section):
     window: int = Field(200, ge=4, le=10_000_000, description="paper: steps with an unchanged contact set")
     trigger_fraction: float = Field(0.0, ge=0, le=0.1)
     max_pushes: int = Field(8, ge=1, le=1000)
-    max_newton: int = Field(60, ge=1, le=1000, description="Newton steps of one network solve")
-    linear_solver: Literal["cholmod", "mumps", "cg"] = "cholmod"
+    max_newton: int = Field(60, ge=1, le=1000, description="paper: Newton steps of one network solve")
+    push_newton: int = Field(1, ge=1, le=1000, description="push: Newton steps of the push's network solve")
+    linear_solver: Literal["mumps", "cholmod", "cg"] = "mumps"
     write_history: bool = True
     geometric: bool = True
 
@@ -346,7 +245,7 @@ class Case(BaseModel):
         dt_c = contact.critical_timestep
         if dem.timestep is not None and dem.timestep > dt_c:
             raise ValueError(f"dem.timestep = {dem.timestep:g} s: above the critical step "
-                             f"{dt_c:.3g} s = sqrt(m / max(kn, 2.5 kt)) (sqrt(m / kn) without friction); "
+                             f"{dt_c:.3g} s = sqrt(m / max(kn, 2.5 kt)); "
                              f"allowed 0 < timestep <= {dt_c:.3g} s")
         if v["scene"] in ("compress", "bulge", "elbow") and load.stroke <= 0:
             raise ValueError(f"load.stroke = 0: the {v['scene']} scene needs a stroke > 0")
@@ -467,102 +366,3 @@ def _particle_count(v: dict) -> int:
     volume = math.pi * tube.bore_radius ** 2 * tube.straight_length / halves
     n = max(1, round(p.fill_fraction * volume / (math.pi * p.diameter ** 3 / 6)))
     return 2 * n if mirrored else n
-
-
-def _field_unit(loc: list[str]) -> str | None:
-    model = Case
-    for key in loc:
-        field = getattr(model, "__fields__", {}).get(key)
-        if field is None:
-            return None
-        if isinstance(field.type_, type) and issubclass(field.type_, BaseModel):
-            model = field.type_
-        else:
-            return field.field_info.extra.get("unit")
-    return None
-
-
-def _describe(error: dict, raw: dict) -> str:
-    """One line per problem: the field, the value as written, what is allowed."""
-    loc = [str(x) for x in error["loc"] if x != "__root__"]
-    where = ".".join(loc) if loc else "case"
-    value = raw
-    for key in loc:
-        value = value.get(key) if isinstance(value, dict) else None
-    kind, msg = error["type"], error["msg"]
-    if kind == "value_error.extra":
-        return f"{where}: unknown key (not part of the case format)"
-    if kind == "value_error.missing":
-        return f"{where}: required field is missing"
-    unit = _field_unit(loc)
-    if kind.startswith("value_error.number.") and unit:
-        msg += f" (in {unit}, SI)"
-    if loc and value is not None and not isinstance(value, dict):
-        return f"{where} = {value!r}: {msg}"
-    return f"{where}: {msg}"
-
-
-def parse_case(data: dict) -> Case:
-    try:
-        return Case.parse_obj(data)
-    except pydantic.ValidationError as e:
-        raise CaseError([_describe(err, data) for err in e.errors()]) from None
-
-
-def load_case(path: str | Path) -> Case:
-    """Read and validate a case file; raises :class:`CaseError` with every problem (or
-    one line on a file that is not a case file; the caller names the file)."""
-    path = Path(path)
-    try:
-        info = path.stat()
-    except FileNotFoundError:
-        raise CaseError(["no such case file"]) from None
-    except OSError as e:
-        raise CaseError([f"cannot be read ({e.strerror})"]) from None
-    if stat.S_ISDIR(info.st_mode):
-        raise CaseError(["is a folder, not a case file"])
-    if not stat.S_ISREG(info.st_mode):
-        raise CaseError(["not a regular file (a case file is a TOML text file)"])
-    if info.st_size > MAX_CASE_BYTES:
-        raise CaseError([f"{info.st_size:,} bytes; a case file is at most {MAX_CASE_BYTES // 1024} kB"])
-    try:
-        raw = path.read_bytes()[:MAX_CASE_BYTES + 1]
-        text = raw.decode("utf-8")
-    except OSError as e:
-        raise CaseError([f"cannot be read ({e.strerror})"]) from None
-    except UnicodeDecodeError as e:
-        raise CaseError([f"not UTF-8 text (byte 0x{raw[e.start]:02x} at position {e.start})"]) from None
-    if len(raw) > MAX_CASE_BYTES:
-        raise CaseError([f"more than {MAX_CASE_BYTES // 1024} kB; a case file is a few kB"])
-    try:
-        data = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as e:
-        raise CaseError([f"not valid TOML: {_toml_problem(e, text)}"]) from None
-    except RecursionError:
-        raise CaseError(["not a case file: values nested too deeply"]) from None
-    return parse_case(data)
-
-
-def _toml_problem(error: tomllib.TOMLDecodeError, text: str) -> str:
-    """tomllib's message, with the key a "cannot overwrite" names."""
-    message = str(error)
-    line = re.search(r"at line (\d+)", message)
-    if message.startswith("Cannot overwrite a value") and line:
-        key = text.splitlines()[int(line.group(1)) - 1].split("=", 1)[0].strip()
-        return f"{key} is given twice ({message})"
-    return message
-
-
-def dump_case(data: dict) -> str:
-    """A case dict (top-level values and one level of sections) as TOML text."""
-    def value(v) -> str:
-        if isinstance(v, bool):
-            return "true" if v else "false"
-        if isinstance(v, str):
-            return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-        return repr(v)
-    lines = [f"{k} = {value(v)}" for k, v in data.items() if not isinstance(v, dict)]
-    for k, v in data.items():
-        if isinstance(v, dict):
-            lines += ["", f"[{k}]"] + [f"{kk} = {value(vv)}" for kk, vv in v.items()]
-    return "\n".join(lines) + "\n"

@@ -1,0 +1,9 @@
+"""Case files: TOML with units, validated into typed settings in SI (m, kg, s, N, Pa,
+rad): the format (schema), its quantities (quantities) and its files (files)."""
+from orchestrator.case.files import CaseError, dump_case, load_case, parse_case
+from orchestrator.case.quantities import quantity
+from orchestrator.case.schema import (AcceleratorSettings, Case, Dem, Die, Fem, Limits, Load, Output, Particles,
+                                      Tube, max_balls)
+
+__all__ = ["AcceleratorSettings", "Case", "CaseError", "Dem", "Die", "Fem", "Limits", "Load", "Output", "Particles",
+           "Tube", "dump_case", "load_case", "max_balls", "parse_case", "quantity"]
