@@ -10,10 +10,11 @@ export OPENBLAS_NUM_THREADS = 1
 
 DEBIAN_PACKAGES = liggghts libliggghts-dev liggghts-doc python3-dolfinx python3-gmsh \
 	python3-meshio python3-mpi4py python3-h5py python3-scipy python3-matplotlib \
-	python3-pytest python3-tqdm python3-pint python3-pydantic openmpi-bin libopenblas0-pthread
+	python3-pytest python3-tqdm python3-pint python3-pydantic openmpi-bin libopenblas0-pthread calculix-ccx \
+	python3-pytest-xdist
 STAMP = .cache/setup.stamp
 
-.PHONY: setup run test test-fast settle compress bulge compare-bulge elbow elbow-stiff elbow-paper compare-elbow elbow-small compare-half tradeoff tradeoff-elbow settle-mpi elbow-mpi mpi-small bench-accel extremes validate-fem push-bend perf-fem clean
+.PHONY: setup run test test-fast settle compress bulge compare-bulge elbow elbow-stiff elbow-paper compare-elbow elbow-small compare-half tradeoff tradeoff-elbow settle-mpi elbow-mpi mpi-small bench-accel extremes validate-fem limit-point-reference limit-point-options push-bend perf-fem clean
 setup: $(STAMP)
 $(STAMP): Makefile
 	@missing=$$(for p in $(DEBIAN_PACKAGES); do dpkg-query -W -f='$${Status}\n' $$p 2>/dev/null \
@@ -24,7 +25,7 @@ $(STAMP): Makefile
 	  $$SUDO apt-get update -q && DEBIAN_FRONTEND=noninteractive $$SUDO apt-get install -y -q \
 	    --no-install-recommends $$missing; \
 	fi
-	@$(PYTHON) -c "import dolfinx, gmsh, meshio, mpi4py, h5py, scipy, matplotlib, pint, pydantic, pytest"
+	@$(PYTHON) -c "import dolfinx, gmsh, meshio, mpi4py, h5py, scipy, matplotlib, pint, pydantic, pytest, xdist"
 	@mkdir -p .cache && touch $@
 
 run: elbow
@@ -128,6 +129,18 @@ extremes: setup
 validate-fem: setup
 	$(PYTHON) -m orchestrator validate-fem --out runs/validate-fem
 
+# The tube past its limit point: the CalculiX (ccx, C3D20R) study of the softening branch, the element
+# length along halved from 2.5 mm (the criterion: F(10 mm) of the two finest within 2 %), written to
+# orchestrator/studies/data/limit_point.json (long: about 1.5 h on one core; ccx's scratch files in
+# runs/limit-point-ccx, runs already there reused). Not a CI test.
+limit-point-reference: setup
+	$(PYTHON) -m orchestrator.studies.limit_point_reference --work runs/limit-point-ccx
+
+# The project's element and mesh options on the same problem against that reference, written to
+# orchestrator/studies/data/limit_point_options.json (long: 6-12 min an option). Not a CI test.
+limit-point-options: setup
+	$(PYTHON) -m orchestrator.studies.limit_point_options --work runs/limit-point-options
+
 # The tube alone pushed 2 mm into the elbow die's bend, with and without the leading plug (a few minutes).
 push-bend: setup
 	$(PYTHON) -m orchestrator push-bend --out runs/push-bend
@@ -139,11 +152,12 @@ perf-fem: setup
 
 # The whole suite (what .ci/run calls), and the edit loop's subset: the solver-free and the
 # cheapest solver tests (markers in pytest.ini), under 2 minutes.
+# Two pytest workers (pytest-xdist), one per core; a test file runs whole in one worker.
 test: setup
-	$(PYTHON) -m pytest -q --durations=15 tests
+	$(PYTHON) -m pytest -q -n $(NP) --dist loadfile --durations=15 tests
 
 test-fast: setup
-	$(PYTHON) -m pytest -q --durations=5 -m "not slow and not mpi" tests
+	$(PYTHON) -m pytest -q -n $(NP) --dist loadfile --durations=5 -m "not slow and not mpi" tests
 
 clean:
 	rm -rf runs .cache

@@ -113,13 +113,13 @@ def tube_setup(case) -> TubeSetup:
                   yield_stress=None if f.yield_stress is None else f.yield_stress / PA_PER_MPA,
                   strength=f.swift_strength / PA_PER_MPA, exponent=f.swift_exponent)
     if case.scene != "elbow":
-        return TubeSetup(blank, steel, choose_model(steel, large_rotations=False))
+        return TubeSetup(blank, steel, choose_model(steel, large_rotations=False), element=f.element)
     die = case.die
     line = Centreline(tube.straight_length / MM, tube.bend_radius / MM, tube.bend_angle, die.exit_length / MM)
     return TubeSetup(blank, steel, choose_model(steel, large_rotations=True),
                      die=Die(line, radius=(tube.outer_diameter / 2 + die.clearance) / MM,
                              friction=die.friction, penalty=die.penalty * PER_MM3),
-                     foundation=f.filler_stiffness * PER_MM3, front_plug=die.leading_plug / MM)
+                     foundation=f.filler_stiffness * PER_MM3, front_plug=die.leading_plug / MM, element=f.element)
 
 
 class Fem:

@@ -148,9 +148,13 @@ def _radial_return(steel: Steel, s_trial, eps_p, two_mu):
     return dg, plastic
 
 
-def update(steel: Steel, model: str, F: np.ndarray, state: State) -> tuple[np.ndarray, State]:
+def update(steel: Steel, model: str, F: np.ndarray, state: State,
+           volumetric: bool = True) -> tuple[np.ndarray, State]:
     """First Piola–Kirchhoff stress P (k, 3, 3) at deformation gradients F from the
-    committed ``state``, and the trial state to commit if the increment is accepted."""
+    committed ``state``, and the trial state to commit if the increment is accepted.
+    ``volumetric`` False: without the pressure part (K/2 (J² − 1) F⁻ᵀ, or K tr ε I), which
+    selective integration takes at other points (:class:`fem.solid.Solid`)."""
+    K_vol = steel.bulk if volumetric else 0.0
     K, mu = steel.bulk, steel.shear
     eye = np.eye(3)
     if model in ("small_strain_j2", "linear_elastic"):
@@ -164,7 +168,7 @@ def update(steel: Steel, model: str, F: np.ndarray, state: State) -> tuple[np.nd
             plastic_strain = state.plastic + dg[:, None, None] * n
             eps_p = state.eps_p + np.sqrt(2 / 3) * dg
             s_trial = s_trial - 2 * mu * dg[:, None, None] * n
-        sigma = K * tr[:, None, None] * eye + s_trial
+        sigma = K_vol * tr[:, None, None] * eye + s_trial
         return sigma, State(plastic_strain, eps_p)
     J, Finv = _det_inv(F)
     Fbar = F * (J ** (-1 / 3))[:, None, None]
@@ -180,21 +184,22 @@ def update(steel: Steel, model: str, F: np.ndarray, state: State) -> tuple[np.nd
         s = s - 2 * mu_bar[:, None, None] * dg[:, None, None] * n
         eps_p = state.eps_p + np.sqrt(2 / 3) * dg
         be = s / mu + Ie[:, None, None] * eye
-    tau = (0.5 * K * (J ** 2 - 1))[:, None, None] * eye + s
+    tau = (0.5 * K_vol * (J ** 2 - 1))[:, None, None] * eye + s
     P = tau @ np.swapaxes(Finv, 1, 2)
     plastic = Finv @ be @ np.swapaxes(Finv, 1, 2) * (J ** (2 / 3))[:, None, None] \
         if model == "finite_strain_j2" else state.plastic
     return P, State(plastic, eps_p)
 
 
-def stored_energy(steel: Steel, model: str, F: np.ndarray, state: State) -> np.ndarray:
+def stored_energy(steel: Steel, model: str, F: np.ndarray, state: State, volumetric: bool = True) -> np.ndarray:
     """Elastic energy per unit reference volume (k,) (MPa = N·mm/mm³) at deformation
     gradients F (k, 3, 3) with the committed ``state``: the potential whose derivative is
     :func:`update`'s elastic stress, ½K tr(ε)² + μ|dev ε − εp|² (small strain) or
     ¼K(J² − 1) − ½K ln J + ½μ(tr b̄e − 3 (det b̄e)^⅓) (finite strain; the return map
     keeps tr b̄e, so det b̄e drifts from 1 and the energy is taken from the stress-free
-    state of the present C̄p⁻¹, where b̄e = (det b̄e)^⅓ I)."""
-    K, mu = steel.bulk, steel.shear
+    state of the present C̄p⁻¹, where b̄e = (det b̄e)^⅓ I). ``volumetric`` False: without
+    the K terms (see :func:`update`)."""
+    K, mu = steel.bulk if volumetric else 0.0, steel.shear
     if model in ("small_strain_j2", "linear_elastic"):
         eps = 0.5 * (F + np.swapaxes(F, 1, 2)) - np.eye(3)
         e = _dev(eps) - state.plastic
@@ -206,13 +211,15 @@ def stored_energy(steel: Steel, model: str, F: np.ndarray, state: State) -> np.n
     return 0.25 * K * (J ** 2 - 1) - 0.5 * K * np.log(J) + 0.5 * mu * (np.trace(be, axis1=1, axis2=2) - free)
 
 
-def tangent(steel: Steel, model: str, F: np.ndarray, state: State) -> tuple[np.ndarray, np.ndarray, State]:
-    """(P, A = dP/dF (k, 3, 3, 3, 3) with A[:, i, j, k, l] = ∂P_ij/∂F_kl, trial state)."""
-    P, trial = update(steel, model, F, state)
+def tangent(steel: Steel, model: str, F: np.ndarray, state: State,
+            volumetric: bool = True) -> tuple[np.ndarray, np.ndarray, State]:
+    """(P, A = dP/dF (k, 3, 3, 3, 3) with A[:, i, j, k, l] = ∂P_ij/∂F_kl, trial state);
+    ``volumetric`` as in :func:`update`."""
+    P, trial = update(steel, model, F, state, volumetric)
     A = np.empty(F.shape + (3, 3))
     for k in range(3):
         for l in range(3):
             Fc = F.astype(complex)
             Fc[:, k, l] += 1j * STEP
-            A[:, :, :, k, l] = update(steel, model, Fc, state)[0].imag / STEP
+            A[:, :, :, k, l] = update(steel, model, Fc, state, volumetric)[0].imag / STEP
     return P, A, trial

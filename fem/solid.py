@@ -10,9 +10,10 @@ A = dP/dF; both live in quadrature spaces, so the weak forms are just
 
 Newton with backtracking on ‖R‖ solves an increment; a failed increment is undone
 by :meth:`Solid.restore`. The linear solver is MUMPS (LU), rebuilt after it fails.
-One scalar unknown besides u may join the solve (``unknown``, e.g. the station of
-:class:`fem.plug.LeadingPlug`): its equation is bordered onto the linear system and
-eliminated (two solves with one factorisation per iteration).
+A few scalar unknowns besides u may join the solve (``unknown``, e.g. the station of
+:class:`fem.plug.LeadingPlug`, or the free pose of :class:`fem.rigid.RigidSection`):
+their equations are bordered onto the linear system and eliminated (1 + m solves with
+one factorisation per iteration).
 Why P2 on hex8 with one layer: it bends a thin wall correctly (P1 locks; see
 ../shared/notes/dolfinx-0.5-tube-facts.md).
 """
@@ -29,9 +30,12 @@ from dolfinx.fem import petsc as fpetsc
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from fem.material import State, Steel, stored_energy, tangent, update
+from fem.material import FINITE, State, Steel, stored_energy, tangent, update
 
 QUADRATURE_DEGREE = 4       # 3 × 3 × 3 Gauss points per hex: full integration of Q2
+# Named integrations of the element (Solid's quadrature_degree, volumetric_degree): "full", all of
+# the stress at 3 × 3 × 3 points; "selective", its pressure part at 2 × 2 × 2 (see Solid).
+ELEMENTS = {"full": (QUADRATURE_DEGREE, None), "selective": (QUADRATURE_DEGREE, 2)}
 
 
 def _destroy(*objects):
@@ -56,18 +60,25 @@ class NewtonReport:
 class Solid:
     """Displacement, stress state and forms of one deformable body."""
 
-    def __init__(self, mesh, facets, steel: Steel, model: str, comm: MPI.Comm | None = None):
+    def __init__(self, mesh, facets, steel: Steel, model: str, comm: MPI.Comm | None = None,
+                 quadrature_degree: int = QUADRATURE_DEGREE, volumetric_degree: int | None = None):
+        """``quadrature_degree``: of the stress (4: 3 × 3 × 3 Gauss points). ``volumetric_degree``
+        None: the whole stress there; else selective integration, the pressure part of
+        the stress (K/2 (J² − 1) F⁻ᵀ, finite strain; K tr ε I, small) integrated apart at
+        that degree (2 or 3: 2 × 2 × 2 points), the material's deviatoric rest at the
+        full points."""
         self.mesh, self.facets, self.steel, self.model = mesh, facets, steel, model
         self.comm = comm or mesh.comm
+        self.quadrature_degree, self.volumetric_degree = quadrature_degree, volumetric_degree
         self.V = fem.VectorFunctionSpace(mesh, ("Lagrange", 2))
         self.u = fem.Function(self.V, name="displacement")
         cell = mesh.ufl_cell()
         q = dict(quad_scheme="default")
         self.stress = fem.Function(fem.FunctionSpace(
-            mesh, ufl.TensorElement("Quadrature", cell, QUADRATURE_DEGREE, shape=(3, 3), **q)))
+            mesh, ufl.TensorElement("Quadrature", cell, quadrature_degree, shape=(3, 3), **q)))
         self.stiffness = fem.Function(fem.FunctionSpace(
-            mesh, ufl.TensorElement("Quadrature", cell, QUADRATURE_DEGREE, shape=(9, 9), **q)))
-        points, self.weights = basix.make_quadrature(basix.CellType.hexahedron, QUADRATURE_DEGREE)
+            mesh, ufl.TensorElement("Quadrature", cell, quadrature_degree, shape=(9, 9), **q)))
+        points, self.weights = basix.make_quadrature(basix.CellType.hexahedron, quadrature_degree)
         self.nq = len(self.weights)
         imap = mesh.topology.index_map(3)
         self.cells = np.arange(imap.size_local + imap.num_ghosts, dtype=np.int32)
@@ -76,7 +87,7 @@ class Solid:
         self._stiffness_dofs = self.stiffness.function_space.dofmap.list.array.reshape(len(self.cells), self.nq)
         self.state = State.initial(len(self.cells) * self.nq, model)
         self.trial = self.state
-        self.dx = ufl.Measure("dx", domain=mesh, metadata={"quadrature_degree": QUADRATURE_DEGREE})
+        self.dx = ufl.Measure("dx", domain=mesh, metadata={"quadrature_degree": quadrature_degree})
         self.ds = ufl.Measure("ds", domain=mesh, subdomain_data=facets)   # facets may be None
         self.v, self.w = ufl.TestFunction(self.V), ufl.TrialFunction(self.V)
         self.extra_residual = []       # UFL terms in (u, v), e.g. pressure or die contact
@@ -117,6 +128,10 @@ class Solid:
         flat = lambda g: ufl.as_vector([g[i, j] for i in range(3) for j in range(3)])  # noqa: E731
         residual = ufl.inner(self.stress, grad_v) * self.dx
         jacobian = ufl.inner(ufl.dot(self.stiffness, flat(grad_w)), flat(grad_v)) * self.dx
+        if self.volumetric_degree is not None:
+            pressure = ufl.inner(self._volumetric_stress(), grad_v) * self.dx_volumetric
+            residual += pressure
+            jacobian += ufl.derivative(pressure, self.u, self.w)
         for term in self.extra_residual:
             residual += term
             jacobian += ufl.derivative(term, self.u, self.w)
@@ -130,6 +145,31 @@ class Solid:
             dofs = bc.dof_indices()[0]
             self._free[dofs[dofs < n]] = False
 
+    @property
+    def dx_volumetric(self):
+        return ufl.Measure("dx", domain=self.mesh, metadata={"quadrature_degree": self.volumetric_degree})
+
+    def _volumetric_stress(self):
+        """The pressure part of the first Piola–Kirchhoff stress (MPa) in UFL, for selective
+        integration: K/2 (J² − 1) F⁻ᵀ (finite strain) or K tr ε I (small strain)."""
+        K, F = self.steel.bulk, ufl.Identity(3) + ufl.grad(self.u)
+        if self.model in FINITE:
+            J = ufl.det(F)
+            return 0.5 * K * (J * J - 1) * ufl.inv(F).T
+        return K * ufl.tr(ufl.sym(ufl.grad(self.u))) * ufl.Identity(3)
+
+    def _volumetric_energy(self) -> float:
+        """∫ of the volumetric stored energy (N·mm) at its own points (selective integration)."""
+        if not hasattr(self, "_volumetric_energy_form"):
+            K, F = self.steel.bulk, ufl.Identity(3) + ufl.grad(self.u)
+            if self.model in FINITE:
+                J = ufl.det(F)
+                W = 0.25 * K * (J * J - 1) - 0.5 * K * ufl.ln(J)
+            else:
+                W = 0.5 * K * ufl.tr(ufl.sym(ufl.grad(self.u))) ** 2
+            self._volumetric_energy_form = fem.form(W * self.dx_volumetric)
+        return self.comm.allreduce(fem.assemble_scalar(self._volumetric_energy_form), op=MPI.SUM)
+
     # --- material at the quadrature points -----------------------------------------------
 
     def _deformation_gradients(self) -> np.ndarray:
@@ -138,11 +178,12 @@ class Solid:
     def update_stress(self, with_tangent: bool):
         """P (and A) at every quadrature point from the present u and the committed state."""
         F = self._deformation_gradients()
+        whole = self.volumetric_degree is None
         if with_tangent:
-            P, A, self.trial = tangent(self.steel, self.model, F, self.state)
+            P, A, self.trial = tangent(self.steel, self.model, F, self.state, volumetric=whole)
             self.stiffness.x.array.reshape(-1, 81)[self._stiffness_dofs.ravel()] = A.reshape(-1, 81)
         else:
-            P, self.trial = update(self.steel, self.model, F, self.state)
+            P, self.trial = update(self.steel, self.model, F, self.state, volumetric=whole)
         self.stress.x.array.reshape(-1, 9)[self._stress_dofs.ravel()] = P.reshape(-1, 9)
 
     # --- Newton ----------------------------------------------------------------------
@@ -159,24 +200,30 @@ class Solid:
 
     def _free_norm(self, b: PETSc.Vec) -> float:
         """‖R‖ without the Dirichlet rows (those hold the boundary-value error, not force),
-        the scalar unknown's equation included."""
+        the scalar unknowns' equations included."""
         r = b.array_r[self._free]
-        extra = 0.0 if self.unknown is None else self.unknown.residual() ** 2
+        extra = 0.0 if self.unknown is None else float(np.sum(np.square(self.unknown.residual())))
         return float(np.sqrt(self.comm.allreduce(np.dot(r, r), op=MPI.SUM) + extra))
 
-    def _solve(self, ksp: PETSc.KSP, b: PETSc.Vec, dx: PETSc.Vec) -> float:
-        """The Newton correction: dx for u and the scalar unknown's (returned, 0 without one).
-        Bordered system [A g; gᵀ h] [dx; ds] = [b; r], g = ∂R/∂s, by elimination."""
+    def _solve(self, ksp: PETSc.KSP, b: PETSc.Vec, dx: PETSc.Vec):
+        """The Newton correction: dx for u and the scalar unknowns' (returned: a float for
+        one, an array for several, 0 without). Bordered system [A G; Gᵀ H] [dx; ds] =
+        [b; r], G = ∂R/∂s (one column per unknown), by elimination."""
         ksp.solve(b, dx)
         if self.unknown is None:
             return 0.0
-        g = self.unknown.coupling(self.bcs)
-        z = g.duplicate()
-        ksp.solve(g, z)
-        ds = (self.unknown.residual() - g.dot(dx)) / (self.unknown.stiffness() - g.dot(z))
-        dx.axpy(-ds, z)
-        _destroy(g, z)
-        return ds
+        G = self.unknown.coupling(self.bcs)
+        scalar = not isinstance(G, (list, tuple))
+        G = [G] if scalar else list(G)
+        Z = [g.duplicate() for g in G]
+        for g, z in zip(G, Z):
+            ksp.solve(g, z)
+        S = np.atleast_2d(self.unknown.stiffness()) - np.array([[g.dot(z) for z in Z] for g in G])
+        ds = np.linalg.solve(S, np.atleast_1d(self.unknown.residual()) - np.array([g.dot(dx) for g in G]))
+        for d, z in zip(ds, Z):
+            dx.axpy(-d, z)
+        _destroy(*G, *Z)
+        return float(ds[0]) if scalar else ds
 
     def _linear_solver(self, A: PETSc.Mat) -> PETSc.KSP:
         if self._solver is None:
@@ -215,7 +262,7 @@ class Solid:
             A.assemble()
             ksp = self._linear_solver(A)
             ds = self._solve(ksp, b, dx)
-            if ksp.getConvergedReason() < 0 or not np.all(np.isfinite(dx.array_r)) or not np.isfinite(ds):
+            if ksp.getConvergedReason() < 0 or not np.all(np.isfinite(dx.array_r)) or not np.all(np.isfinite(ds)):
                 # A failed factorisation is not reused. Destroyed, not only dropped: a
                 # dropped KSP kept its MUMPS factors (130 MB each on the push-bend blank).
                 ksp.destroy()
@@ -262,8 +309,9 @@ class Solid:
     # --- increments ----------------------------------------------------------------------
 
     def save(self):
-        """Remember u, the scalar unknown and the committed state: the start of an increment."""
-        self._saved = (self.u.x.array.copy(), self.state.copy(), None if self.unknown is None else self.unknown.value)
+        """Remember u, the scalar unknowns and the committed state: the start of an increment."""
+        self._saved = (self.u.x.array.copy(), self.state.copy(),
+                       None if self.unknown is None else np.copy(self.unknown.value))
 
     def restore(self):
         """Back to the last :meth:`save` (a failed increment)."""
@@ -308,7 +356,7 @@ class Solid:
         """∫ f dX over the body of a field given at the quadrature points (cells × nq,
         the layout of :attr:`state`)."""
         if not hasattr(self, "_point_field"):
-            q = ufl.FiniteElement("Quadrature", self.mesh.ufl_cell(), QUADRATURE_DEGREE, quad_scheme="default")
+            q = ufl.FiniteElement("Quadrature", self.mesh.ufl_cell(), self.quadrature_degree, quad_scheme="default")
             self._point_field = fem.Function(fem.FunctionSpace(self.mesh, q))
             self._point_integral = fem.form(self._point_field * self.dx)
             self._point_dofs = self._point_field.function_space.dofmap.list.array
@@ -317,7 +365,10 @@ class Solid:
 
     def elastic_energy(self) -> float:
         """Stored elastic energy (N·mm) at the present u and the committed state."""
-        return self.integral(stored_energy(self.steel, self.model, self._deformation_gradients(), self.state))
+        whole = self.volumetric_degree is None
+        energy = self.integral(stored_energy(self.steel, self.model, self._deformation_gradients(), self.state,
+                                             volumetric=whole))
+        return energy if whole else energy + self._volumetric_energy()
 
     def plastic_work(self) -> float:
         """∫ ∫σy dε̄p dX (N·mm): the plastic dissipation of the committed state."""

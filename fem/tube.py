@@ -22,7 +22,7 @@ from scipy.spatial import cKDTree
 from fem.die import QUADRATURE_DEGREE, Die, DieContact
 from fem.material import State, Steel
 from fem.plug import LeadingPlug
-from fem.solid import NewtonReport, Solid
+from fem.solid import ELEMENTS, NewtonReport, Solid
 from fem.wall import InnerWall, SharedNodes, nodal_forces, plug_loads
 from meshes.blank import FRONT, INNER, OUTER, REAR, SYMMETRY, Blank, build
 
@@ -42,6 +42,11 @@ class TubeSetup:
     front_plug: float = 0.0          # mm: length of the leading plug inside the front end (0: none)
     newton_rtol: float = 1e-8
     newton_atol: float = 1e-6        # N: 100 x the residual floor of the assembly (1.1-1.2e-8 N on the push-bend blank)
+    element: str = "full"            # the element's integration, fem.solid.ELEMENTS
+
+    def __post_init__(self):
+        if self.element not in ELEMENTS:
+            raise ValueError(f"element = {self.element!r}: must be one of {', '.join(ELEMENTS)}")
 
 
 @dataclass
@@ -60,7 +65,9 @@ class Tube:
         self.setup = setup
         blank = setup.blank
         self.mesh, self.facets = build(blank, comm)
-        self.solid = Solid(self.mesh, self.facets, setup.steel, setup.model)
+        degree, volumetric = ELEMENTS[setup.element]
+        self.solid = Solid(self.mesh, self.facets, setup.steel, setup.model, quadrature_degree=degree,
+                           volumetric_degree=volumetric)
         self.ds_inner = self.solid.ds(INNER, metadata={"quadrature_degree": QUADRATURE_DEGREE})
         self.punch = self.solid.fix(0, REAR)
         for c in (1, 2):
@@ -102,7 +109,8 @@ class Tube:
         """What this tube model includes, for the run's summary."""
         s = self.setup
         return {"fem": f"dolfinx, P2 on hex8 ({s.blank.around} around x {s.blank.through} through x "
-                       f"{s.blank.along} along), {'half model on the bend plane' if s.blank.half else 'full tube'}",
+                       f"{s.blank.along} along), {'half model on the bend plane' if s.blank.half else 'full tube'}"
+                       + ("" if s.element == "full" else f", {s.element} integration"),
                 "material": s.model, "hardening": "none" if s.steel.yield_stress is None else
                 f"Swift, sigma0 {s.steel.yield_stress} MPa, K {s.steel.strength} MPa, n {s.steel.exponent}",
                 "die": "none" if s.die is None else

@@ -6,7 +6,7 @@ import tomllib
 
 import pytest
 
-from orchestrator.case import load_case, quantity
+from orchestrator.case import load_case, parse_case, quantity
 from tests.conftest import ROOT, cli, write_case
 
 BASE = tomllib.loads((ROOT / "cases" / "compress.toml").read_text())
@@ -49,6 +49,7 @@ BAD = {
     "missing diameter": (edit("particles", "diameter", None), "particles.diameter"),
     "unknown scene": (edit(None, "scene", "fly"), "scene"),
     "unknown accelerator mode": (edit("accelerator", "mode", "fast"), "accelerator.mode"),
+    "unknown element": (edit("fem", "element", "reduced"), "fem.element"),
     "fill fraction and count": (both_fill_and_count, "fill_fraction"),
     "fill fraction too high": (edit("particles", "fill_fraction", 0.8), "particles.fill_fraction"),
     "no stiffness": (no_stiffness, "kn"),
@@ -155,3 +156,15 @@ def test_case_derived_values():
 def test_help_on_every_subcommand(flag):
     r = cli(flag, "--help")
     assert r.returncode == 0 and "usage:" in r.stdout
+
+
+def test_the_fem_element_reaches_the_tube():
+    """fem.element picks the P2 hex's integration (fem.solid.ELEMENTS) through the FEM adapter."""
+    from adapters.fem import tube_setup
+    from fem.solid import ELEMENTS
+
+    data = tomllib.loads((ROOT / "cases" / "elbow-small.toml").read_text())
+    assert tube_setup(load_case(ROOT / "cases" / "elbow-small.toml")).element == "full"
+    data["fem"]["element"] = "selective"
+    setup = tube_setup(parse_case(data))
+    assert setup.element == "selective" and ELEMENTS[setup.element][1] == 2

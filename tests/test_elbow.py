@@ -1,5 +1,5 @@
 """The coupled elbow scene on a short blank (LIGGGHTS + dolfinx, two increments of
-1.5 mm into the bend): its outputs, the tube's force balance, the front plug's load and
+1.25 mm into the bend): its outputs, the tube's force balance, the front plug's load and
 the balls kept in the bore. Units: SI, the FEM in mm."""
 from __future__ import annotations
 
@@ -14,15 +14,16 @@ from orchestrator.case import parse_case
 pytestmark = [pytest.mark.slow]
 
 ROOT = __import__("pathlib").Path(__file__).resolve().parent.parent
-STEP_MM = 1.5       # stroke per increment
+STEP_MM = 1.25      # stroke per increment
 
 
 def small_elbow() -> dict:
-    """cases/elbow.toml on a 40 mm blank with 2 mm balls (about 3,900), elastic, 3 mm of stroke;
-    the filler pressed to 1 MPa first, a 3 mm leading plug in the front end (with the
-    case's 10 mm one this elastic blank's second increment stalls, see the README). At
-    4 mm the full model may already collapse out of the bend plane (ovality 7.9 %, 5
-    FEM cutbacks, on one machine), which a half model cannot follow."""
+    """cases/elbow.toml on a 40 mm blank with 2 mm balls (about 3,900), elastic, 2.5 mm of
+    stroke; the filler pressed to 1 MPa first, a 3 mm leading plug in the front end (with
+    the case's 10 mm one this elastic blank's second increment stalls, see the README).
+    The full model may collapse out of the bend plane soon after, which a half model
+    cannot follow: at 4 mm on one machine (ovality 7.9 %, 5 FEM cutbacks), at 2.74 mm on
+    another (its Newton stalled at 10 N after 7 cutbacks on the way to 3 mm)."""
     data = tomllib.loads((ROOT / "cases" / "elbow.toml").read_text())
     data["tube"]["straight_length"] = "40 mm"
     data["particles"]["diameter"] = "2 mm"
@@ -95,6 +96,10 @@ def test_elbow_writes_what_a_forming_engineer_reads(elbow):
     assert 0 < summary["bend_angle_deg"] < 10
     for key in ("forming_force_N", "fem_dofs", "fem_time_s", "accel_time_s", "max_ovality", "wrinkle_mm"):
         assert np.isfinite(summary[key]), key
+    results = summary["results"]          # the headline results, as the last history row has them
+    assert results["forming_force_N"] == summary["forming_force_N"] > 0
+    assert results["bend_angle_deg"] == summary["bend_angle_deg"]
+    assert 0 < results["min_thickness_ratio"] <= results["max_thickness_ratio"] < 2 and results["max_ovality"] >= 0
     assert summary["model"]["material"] == "elastic" and summary["model"]["plasticity"] == "none"
     assert summary["model"]["die"].startswith("rigid analytic")
     assert summary["model"]["leading_plug"].startswith("3 mm")

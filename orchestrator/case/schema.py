@@ -183,6 +183,7 @@ class Fem(Section):
     swift_strength: float = Q("Pa", 0.0, ge=0)
     swift_exponent: float = Field(0.0, ge=0, lt=1)
     filler_stiffness: float = Q("N/m^3", 0.0, ge=0, le=1e16)   # elbow: see fem.tube.Tube._foundation
+    element: Literal["full", "selective"] = "full"   # the P2 hex's integration (fem.solid.ELEMENTS)
 
     @validator("around")
     def _quarters(cls, v):

@@ -132,7 +132,7 @@ def prepare(packing: str, bore: str, out: Path, say) -> dict:
         say(f"prepare {packing}-{bore}: piston at {at * 1e3:.3f} mm, force {force:.4g} N (settled)")
     mode = "eq3.2" if PACKINGS[packing][1] == 0 else "eq3.1"
     accelerator = Accelerator(scene.dem, scene.contact, AcceleratorSettings(mode=mode, tolerance=PRE_RATIO,
-                                                                            check_every=CHECK_EVERY, max_newton=10),
+                                                                            check_every=CHECK_EVERY, push_newton=10),
                               say=say, modes=tube_spin)
     start, steps = time.perf_counter(), 0
     while time.perf_counter() - start < PRE_TIME:       # a push every PRE_CYCLE steps

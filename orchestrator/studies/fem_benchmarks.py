@@ -184,17 +184,17 @@ def strain_cycle(peak: float, steps: int) -> np.ndarray:
 STAINLESS = Steel(young=E, poisson=NU, yield_stress=230.0, strength=1200.0, exponent=0.4)
 
 
-def uniaxial_hardening(fine: bool = True) -> dict:
+def uniaxial_hardening(fine: bool = True, volumetric_degree: int | None = None) -> dict:
     """A unit cube (2 × 2 × 2 P2 hexes), symmetry on three faces, the fourth pulled,
     pushed back and reversed, small-strain J2 with Swift hardening: the axial stress
     from the reaction (virtual work) against the 1D return map, through load, unload
-    and reverse."""
+    and reverse. ``volumetric_degree``: selective integration (fem.solid.Solid)."""
     from dolfinx import mesh as dmesh
     from mpi4py import MPI
 
     t0 = time.perf_counter()
     cube = dmesh.create_box(MPI.COMM_WORLD, [np.zeros(3), np.ones(3)], [2, 2, 2], dmesh.CellType.hexahedron)
-    solid = Solid(cube, None, STAINLESS, "small_strain_j2")
+    solid = Solid(cube, None, STAINLESS, "small_strain_j2", volumetric_degree=volumetric_degree)
     for c in range(3):
         solid.fix(c, where=lambda x, c=c: np.isclose(x[c], 0.0))
     pulled = solid.fix(0, where=lambda x: np.isclose(x[0], 1.0))
@@ -323,3 +323,118 @@ def _rotation(p: np.ndarray, angle: float, x0: float) -> np.ndarray:
     dx, y = p[0] - x0, p[1]
     return np.array([np.cos(angle) * dx - np.sin(angle) * y - dx, np.sin(angle) * dx + np.cos(angle) * y - y,
                      np.zeros_like(y)])
+
+
+# --- the tube past its limit point ---------------------------------------------------------
+
+LIMIT_STEEL = Steel(young=E, poisson=NU, yield_stress=250.0)    # elastic–perfectly plastic
+TIE_PENALTY = 1e6          # N/mm³, the tip section's tie to its rigid body (gap ~1e-5 mm at 10 MPa)
+
+
+def graded_along(x: np.ndarray, bounds: np.ndarray) -> np.ndarray:
+    """A monotone map of x (mm) on a uniform mesh of len(bounds) − 1 elements along [0,
+    bounds[-1]] onto the element boundaries ``bounds`` (straight-sided cells stay so)."""
+    n = len(bounds) - 1
+    return np.interp(x / bounds[-1] * n, np.arange(n + 1), bounds)
+
+
+def tip_driven_cantilever(around: int = 32, along: int = 50, through: int = 1, travel: float = 25.0,
+                          max_step: float = 0.25, first_step: float = 0.05, quadrature_degree: int = 4,
+                          volumetric_degree: int | None = None, grading: tuple | None = None,
+                          verbose: bool = False) -> dict:
+    """The limit-point problem of orchestrator/studies/limit_point_reference.py on the project's
+    tube: D 30, t 0.3, L 150, σy 250 MPa perfectly plastic, finite-strain J2, half model;
+    the base clamped, the tip section tied (penalty) to a rigid body driven along −y to
+    ``travel`` mm, its axial motion and rotation about z free (:class:`fem.rigid.RigidSection`).
+    ``grading`` (size, fine_length) mm: elements ``size`` long from the base to
+    ``fine_length``, then ×1.2 each up to 5 mm, the reference's grading
+    (:func:`orchestrator.studies.limit_point_reference.stations`; ``along`` is then ignored). Steps grow ×1.5 up to ``max_step`` mm, halved on failure.
+    Returns {"travel_mm", "force_N" (whole tube), "peak_N", "F10_N", "F25_N",
+    "newton_iterations", "time_per_iteration_s", "dofs", "tip_pose" (a_x, a_y mm, φ rad), ...}."""
+    from fem.rigid import RigidSection
+    from orchestrator.studies.limit_point_reference import LENGTH, stations, summarise
+
+    t0 = time.perf_counter()
+    if grading is not None:
+        bounds = stations(*grading)
+        along = len(bounds) - 1
+    blank = Blank(D / 2, T, LENGTH, around=around, through=through, along=along, half=True)
+    mesh, facets = build(blank)
+    if grading is not None:
+        x = mesh.geometry.x
+        x[:, 0] = graded_along(x[:, 0], bounds)
+    solid = Solid(mesh, facets, LIMIT_STEEL, "finite_strain_j2", quadrature_degree=quadrature_degree,
+                  volumetric_degree=volumetric_degree)
+    for c in range(3):
+        solid.fix(c, REAR)
+    solid.fix(2, SYMMETRY)
+    tip = RigidSection(solid, FRONT, (LENGTH, 0.0, 0.0), TIE_PENALTY, free=("ax", "phi"))
+    d, step, rate, q_rate = 0.0, first_step, None, None
+    travels, forces, iterations, newton_time, failures = [], [], 0, 0.0, 0
+    while d < travel - 1e-9 and step > 1e-4:
+        target = min(d + step, travel)
+        solid.save()
+        start, q0 = solid.u.x.array.copy(), tip.value
+        if rate is not None:
+            solid.u.x.array[:] += rate * (target - d)
+            tip.set(q0 + q_rate * (target - d))
+        tip.prescribe("ay", -target)
+        report = solid.newton(rtol=1e-8, atol=1e-6, scale=100.0)
+        iterations += report.iterations
+        newton_time += report.time_s
+        if not report.converged:
+            solid.restore()
+            tip.prescribe("ay", -d)
+            failures += 1
+            step *= 0.5
+            continue
+        solid.commit()
+        rate, q_rate = (solid.u.x.array - start) / (target - d), (tip.value - q0) / (target - d)
+        d = target
+        travels.append(d)
+        forces.append(-2.0 * tip.reaction()[1])
+        if verbose:
+            print(f"  {d:7.3f} mm  {forces[-1]:9.3f} N  {report.iterations} it  {report.time_s:.1f} s", flush=True)
+        if report.iterations <= 6:
+            step = min(1.5 * step, max_step)
+    curve = {"travel_mm": np.array(travels), "force_N": np.array(forces)}
+    dofs = solid.V.dofmap.index_map.size_global * solid.V.dofmap.index_map_bs
+    return {**summarise(curve), "travel_mm": travels, "force_N": forces, "dofs": int(dofs), "around": around,
+            "along": along, "through": through, "element_along_mm": LENGTH / along if grading is None else grading[0],
+            "quadrature_degree": quadrature_degree, "volumetric_degree": volumetric_degree,
+            "grading": None if grading is None else list(grading),
+            "newton_iterations": iterations, "failed_steps": failures, "tip_pose": tip.pose.tolist(),
+            "time_per_iteration_s": newton_time / max(iterations, 1), "time_s": time.perf_counter() - t0}
+
+
+def limit_point_reference() -> dict:
+    """The CalculiX study of the limit point (orchestrator/studies/data/limit_point.json)."""
+    import json
+
+    from orchestrator.studies.limit_point_reference import DATA
+    return json.loads(DATA.read_text())
+
+
+def limit_point(fine: bool = True, **options) -> dict:
+    """The tube past its limit point (:func:`tip_driven_cantilever`, 32 around, 3 mm
+    elements along: the elbow cases' size and element, unless ``options`` say otherwise)
+    against the CalculiX reference (orchestrator/studies/data/limit_point.json): the peak
+    load and the loads at 10 and 25 mm of tip travel (error: the largest relative
+    one; tolerance 3 %; whether the reference met its own convergence criterion is
+    carried along). ``fine`` False: to 10 mm only (peak and F10)."""
+    t0 = time.perf_counter()
+    data = limit_point_reference()
+    ref = data["reference"]
+    travel = 25.0 if fine else 10.0
+    r = tip_driven_cantilever(around=32, along=50, travel=travel, **options)
+    errors = {"peak": r["peak_N"] / ref["peak_N"] - 1, "F10": r["F10_N"] / ref["F10_N"] - 1}
+    if fine:
+        errors["F25"] = r["F25_N"] / ref["F25_N"] - 1
+    worst = max(errors.values(), key=lambda e: abs(e) if np.isfinite(e) else np.inf)
+    return {"name": "limit_point", "error": float(worst), "tolerance": 0.03, "dofs": r["dofs"],
+            "time_s": time.perf_counter() - t0, "passed": bool(np.isfinite(worst) and abs(worst) <= 0.03),
+            "errors": errors, "peak_N": r["peak_N"], "F10_N": r["F10_N"], "F25_N": r["F25_N"],
+            "reference": {k: ref[k] for k in ("peak_N", "F10_N", "F25_N")},
+            "reference_converged": data["convergence"]["converged"],
+            "element": {k: r[k] for k in ("quadrature_degree", "volumetric_degree", "through", "along", "around")},
+            "newton_iterations": r["newton_iterations"], "time_per_iteration_s": r["time_per_iteration_s"]}

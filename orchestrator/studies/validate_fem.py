@@ -1,4 +1,5 @@
-"""``make validate-fem`` (``python3 -m orchestrator validate-fem``): the tube model's benchmarks against analytic solutions.
+"""``make validate-fem`` (``python3 -m orchestrator validate-fem``): the tube model's benchmarks against analytic solutions
+and, past the limit point, against a CalculiX reference (limit_point).
 
 Writes runs/validate-fem/results.json as {"benchmarks": [{"name", "error", "tolerance",
 "dofs", "time_s", ...}]} and prints a table. ``--coarse`` runs the meshes of the tests.
@@ -13,7 +14,7 @@ from orchestrator.studies import fem_benchmarks as benchmarks
 from orchestrator.output import write_json
 
 BENCHMARKS = ["pressurised_cylinder", "cantilever_tube", "pinched_ring", "uniaxial_hardening", "plastic_moment",
-              "die_contact", "force_transfer", "half_model"]
+              "die_contact", "force_transfer", "half_model", "limit_point"]
 
 
 def main(argv=None) -> int:
