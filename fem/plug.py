@@ -22,8 +22,6 @@ import math
 import numpy as np
 import ufl
 from dolfinx import fem
-from dolfinx.fem import petsc as fpetsc
-from mpi4py import MPI
 from petsc4py import PETSc
 
 from meshes.tube import Centreline
@@ -77,24 +75,18 @@ class LeadingPlug:
             constant.value[...] = value
 
     def residual(self) -> float:
-        return self._scalar(self._forms[0])
+        return self.solid.scalar(self._forms[0])
 
     def stiffness(self) -> float:
-        return self._scalar(self._forms[2])
+        return self.solid.scalar(self._forms[2])
 
     def coupling(self, bcs) -> PETSc.Vec:
         """∂²E/∂s∂u assembled, zero on the Dirichlet rows ``bcs``."""
-        g = fpetsc.assemble_vector(self._forms[1])
-        g.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
-        fem.set_bc(g, bcs, scale=0.0)
-        return g
-
-    def _scalar(self, form) -> float:
-        return self.solid.comm.allreduce(fem.assemble_scalar(form), op=MPI.SUM)
+        return self.solid.column(self._forms[1], bcs)
 
     def tie_energy(self) -> float:
         """½ ∫ k |x − x_t|² dA (N·mm): the energy stored in the tie now."""
-        return self._scalar(self._energy)
+        return self.solid.scalar(self._energy)
 
     def reaction(self) -> np.ndarray:
         """Force (3,) N of the plug on the tube through the front face."""

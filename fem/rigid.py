@@ -21,8 +21,6 @@ import math
 import numpy as np
 import ufl
 from dolfinx import fem
-from dolfinx.fem import petsc as fpetsc
-from mpi4py import MPI
 from petsc4py import PETSc
 
 COORDINATES = ("ax", "ay", "phi")
@@ -87,23 +85,14 @@ class RigidSection:
         self._pose()
 
     def residual(self) -> np.ndarray:
-        return np.array([self._scalar(f) for f in self._residual])
+        return np.array([self.solid.scalar(f) for f in self._residual])
 
     def stiffness(self) -> np.ndarray:
-        return np.array([[self._scalar(f) for f in row] for row in self._stiffness])
+        return np.array([[self.solid.scalar(f) for f in row] for row in self._stiffness])
 
     def coupling(self, bcs) -> list[PETSc.Vec]:
         """∂²E/∂q_i∂u assembled, one vector per free coordinate, zero on the Dirichlet rows."""
-        out = []
-        for form in self._coupling:
-            g = fpetsc.assemble_vector(form)
-            g.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
-            fem.set_bc(g, bcs, scale=0.0)
-            out.append(g)
-        return out
-
-    def _scalar(self, form) -> float:
-        return self.solid.comm.allreduce(fem.assemble_scalar(form), op=MPI.SUM)
+        return [self.solid.column(form, bcs) for form in self._coupling]
 
     def reaction(self) -> np.ndarray:
         """Force (3,) N of the rigid body on the solid through the face."""

@@ -168,7 +168,7 @@ class Solid:
             else:
                 W = 0.5 * K * ufl.tr(ufl.sym(ufl.grad(self.u))) ** 2
             self._volumetric_energy_form = fem.form(W * self.dx_volumetric)
-        return self.comm.allreduce(fem.assemble_scalar(self._volumetric_energy_form), op=MPI.SUM)
+        return self.scalar(self._volumetric_energy_form)
 
     # --- material at the quadrature points -----------------------------------------------
 
@@ -340,6 +340,19 @@ class Solid:
         _destroy(b)
         return work
 
+    def scalar(self, form) -> float:
+        """A compiled scalar form assembled over the whole body (all ranks)."""
+        return self.comm.allreduce(fem.assemble_scalar(form), op=MPI.SUM)
+
+    @staticmethod
+    def column(form, bcs) -> PETSc.Vec:
+        """A compiled linear form in v assembled, zero on the Dirichlet rows ``bcs``: the
+        column ∂²E/∂s∂u a scalar unknown s borders onto the Newton system."""
+        g = fpetsc.assemble_vector(form)
+        g.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        fem.set_bc(g, bcs, scale=0.0)
+        return g
+
     def resultant(self, term) -> np.ndarray:
         """Σ over the nodes of a residual term's nodal values (3,): for a term in (u, v)
         added with :meth:`add_residual`, minus the resultant force it puts on the body (N)."""
@@ -361,7 +374,7 @@ class Solid:
             self._point_integral = fem.form(self._point_field * self.dx)
             self._point_dofs = self._point_field.function_space.dofmap.list.array
         self._point_field.x.array[self._point_dofs] = values
-        return self.comm.allreduce(fem.assemble_scalar(self._point_integral), op=MPI.SUM)
+        return self.scalar(self._point_integral)
 
     def elastic_energy(self) -> float:
         """Stored elastic energy (N·mm) at the present u and the committed state."""

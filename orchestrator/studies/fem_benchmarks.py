@@ -7,6 +7,7 @@ one for ``make test`` (tolerances stated per record).
 """
 from __future__ import annotations
 
+import json
 import math
 import time
 
@@ -17,6 +18,7 @@ from dolfinx import fem
 from fem.material import Steel
 from fem.solid import Solid
 from meshes.blank import FRONT, INNER, REAR, SYMMETRY, Blank, build
+from orchestrator.studies.limit_point_reference import DATA, LENGTH, YIELD, stations, summarise
 
 D, T, E, NU = 30.0, 0.3, 200e3, 0.3
 ELASTIC = Steel(young=E, poisson=NU)
@@ -327,7 +329,7 @@ def _rotation(p: np.ndarray, angle: float, x0: float) -> np.ndarray:
 
 # --- the tube past its limit point ---------------------------------------------------------
 
-LIMIT_STEEL = Steel(young=E, poisson=NU, yield_stress=250.0)    # elastic–perfectly plastic
+LIMIT_STEEL = Steel(young=E, poisson=NU, yield_stress=YIELD)    # elastic–perfectly plastic
 TIE_PENALTY = 1e6          # N/mm³, the tip section's tie to its rigid body (gap ~1e-5 mm at 10 MPa)
 
 
@@ -352,7 +354,6 @@ def tip_driven_cantilever(around: int = 32, along: int = 50, through: int = 1, t
     Returns {"travel_mm", "force_N" (whole tube), "peak_N", "F10_N", "F25_N",
     "newton_iterations", "time_per_iteration_s", "dofs", "tip_pose" (a_x, a_y mm, φ rad), ...}."""
     from fem.rigid import RigidSection
-    from orchestrator.studies.limit_point_reference import LENGTH, stations, summarise
 
     t0 = time.perf_counter()
     if grading is not None:
@@ -409,9 +410,6 @@ def tip_driven_cantilever(around: int = 32, along: int = 50, through: int = 1, t
 
 def limit_point_reference() -> dict:
     """The CalculiX study of the limit point (orchestrator/studies/data/limit_point.json)."""
-    import json
-
-    from orchestrator.studies.limit_point_reference import DATA
     return json.loads(DATA.read_text())
 
 
