@@ -119,7 +119,8 @@ def tube_setup(case) -> TubeSetup:
     return TubeSetup(blank, steel, choose_model(steel, large_rotations=True),
                      die=Die(line, radius=(tube.outer_diameter / 2 + die.clearance) / MM,
                              friction=die.friction, penalty=die.penalty * PER_MM3),
-                     foundation=f.filler_stiffness * PER_MM3, front_plug=die.leading_plug / MM, element=f.element)
+                     foundation=f.filler_stiffness * PER_MM3, filler_tangent=case.coupling.scheme == "strong",
+                     front_plug=die.leading_plug / MM, element=f.element)
 
 
 class Fem:
@@ -173,6 +174,34 @@ class Fem:
         self.tube.set_wall_forces(tri, bary, force)
         self.barycentric = bary
         return force
+
+    def set_filler_tangent(self, walls: WallContacts, mesh_index: int, stiffness: np.ndarray, anchored: bool,
+                           front: tuple[float, float] = (0.0, 0.0)):
+        """The filler's stiffness on the wall for the next :meth:`advance` (a strongly
+        coupled increment): the contacts on wall ``mesh_index`` with their stiffnesses
+        ``stiffness`` (len(walls),) N/m, and on the front face the filler column's
+        stiffness (N/m) and force (N) along the tube, ``front``; compression only,
+        ``anchored`` at the present wall (fem.tube.Tube.set_filler_tangent)."""
+        on = walls.mesh == mesh_index
+        self.tube.set_filler_tangent(walls.triangle[on], stiffness[on] * MM,
+                                     np.linalg.norm(walls.force_normal[on], axis=1), anchored,
+                                     front=(front[0] * MM, front[1]))
+
+    def snapshot(self) -> dict[str, np.ndarray]:
+        """The tube's state now, for :meth:`restore` (on every rank)."""
+        return self.comm.bcast(self.tube.checkpoint(), root=0)
+
+    def restore(self, snapshot: dict[str, np.ndarray]):
+        """Back to ``snapshot``'s state, the loads set since it kept."""
+        loads = self.tube.loads.copy()
+        self.tube.restart(snapshot)
+        self.tube.loads = loads
+
+    def filler_mismatch(self) -> float:
+        """The loads set against the filler forces the tube carries (its dead loads and
+        stiffness predictor): the norm of the difference over the norm of the loads."""
+        tube = self.tube
+        return tube.nodal_norm(tube.loads - tube.filler_forces()) / max(tube.nodal_norm(tube.loads), 1e-300)
 
     def add_plug_load(self, walls: WallContacts, mesh_index: int, centre: np.ndarray):
         """The filler's force on a rigid plug (the contacts on wall ``mesh_index``) onto

@@ -39,6 +39,7 @@ class TubeSetup:
     max_cutbacks: int = 5
     first_step: float = 1 / 16       # the first sub-step of the first stroke, fraction of its increment (see advance)
     foundation: float = 0.0          # N/mm³: filler stiffness predictor on the inner wall (0: none)
+    filler_tangent: bool = False     # the predictor a field from the filler's network (Tube.set_filler_tangent)
     front_plug: float = 0.0          # mm: length of the leading plug inside the front end (0: none)
     newton_rtol: float = 1e-8
     newton_atol: float = 1e-6        # N: 100 x the residual floor of the assembly (1.1-1.2e-8 N on the push-bend blank)
@@ -89,9 +90,18 @@ class Tube:
         self._plug_rate = 1.0
         self._substep = None                                  # mm: the last converged sub-step's stroke
         self.work = dict.fromkeys(WORK, 0.0)
-        self._foundation_form = None
-        if setup.foundation > 0:
+        self._foundation_form = self._anchor = None
+        if setup.filler_tangent:
+            Q0 = fem.FunctionSpace(self.mesh, ("DG", 0))
+            self._stiffness, self._cap = fem.Function(Q0), fem.Function(Q0)
+            self._front_stiffness, self._front_cap = fem.Constant(self.mesh, 0.0), fem.Constant(self.mesh, 0.0)
+            self.ds_front = self.solid.ds(FRONT, metadata={"quadrature_degree": QUADRATURE_DEGREE})
+            self._front_area = self.mesh.comm.allreduce(fem.assemble_scalar(fem.form(1.0 * self.ds_front)), op=MPI.SUM)
+            term = self._foundation(self._stiffness, self._cap) + \
+                self._foundation(self._front_stiffness, self._front_cap, self.ds_front, away=1.0)
+        elif setup.foundation > 0:
             term = self._foundation(setup.foundation)
+        if setup.filler_tangent or setup.foundation > 0:
             self._foundation_form = fem.form(term)
             self.solid.add_residual(term)
         self._foundation_last = np.zeros_like(self.loads)   # N, nodal: its forces at the last converged state
@@ -149,18 +159,58 @@ class Tube:
             return np.zeros(3)
         return self.plug.reaction() + self._plug_support.reaction()
 
-    def _foundation(self, k: float):
+    def _foundation(self, k, cap=None, ds=None, away: float = -1.0):
         """Residual of the filler stiffness predictor: a Winkler foundation of k N/mm³ on the
         inner wall, against the wall's normal displacement away from the step's predicted
         state (the last step's displacement rate extrapolated, see ``advance``; its wall
         normal), so the sections' motion through the die is not resisted, only a change
         of it. The particle forces of the last DEM state stay dead loads; this term only
-        stiffens the FEM step as the filler would, and the next DEM state replaces it."""
+        stiffens the FEM step as the filler would, and the next DEM state replaces it.
+        With ``cap`` (N/mm², the dead loads' normal pressure) the foundation is compression
+        only: moving away from the filler (the sign ``away`` of the normal motion: −1 on
+        the inner wall, whose normal points into the filler; +1 on the front face, whose
+        normal points away from it) relieves at most that pressure. ``ds``: the surface,
+        default the inner wall."""
         s = self.solid
         F0 = ufl.Identity(3) + ufl.grad(self._predicted)
         n = ufl.dot(ufl.inv(F0).T, ufl.FacetNormal(self.mesh))
         n = n / ufl.sqrt(ufl.dot(n, n))
-        return ufl.dot(ufl.dot(s.u - self._predicted, n) * k * n, s.v) * self.ds_inner
+        pressure = ufl.dot(s.u - self._predicted, n) * k
+        if cap is not None:
+            pressure = away * ufl.min_value(away * pressure, cap)
+        return ufl.dot(pressure * n, s.v) * (self.ds_inner if ds is None else ds)
+
+    def set_filler_tangent(self, triangle: np.ndarray, stiffness: np.ndarray, force: np.ndarray, anchored: bool,
+                           front: tuple[float, float] = (0.0, 0.0)):
+        """The foundation of ``setup.filler_tangent`` from the filler's wall contacts on the
+        whole wall's triangles ``triangle`` (k,): their stiffnesses (k,) N/mm and normal
+        forces (k,) N, per mm² of their facets (the stiffness k and the cap); on the front
+        face the filler column's stiffness (N/mm) and force (N) along the tube, ``front``,
+        per mm² of the face. ``anchored``: at the present displacement (the state the
+        filler was relaxed against; the next ``advance`` ramps the anchor there from where
+        it starts), else at the extrapolated motion (see ``_foundation``) and without the
+        front face's term: the extrapolation moves the front end along the entry axis
+        while it follows the bend, and the column's stiffness would hold it to that."""
+        cells = len(self._stiffness.x.array)
+        for f, values in ((self._stiffness, stiffness), (self._cap, force)):
+            f.x.array[:] = self.wall.per_area(triangle, values, cells)
+            f.x.scatter_forward()
+        self._front_stiffness.value, self._front_cap.value = (v / self._front_area if anchored else 0.0
+                                                              for v in front)
+        self._anchor = self.solid.u.x.array.copy() if anchored else None
+
+    def filler_forces(self) -> np.ndarray:
+        """The nodal filler forces the tube carries now (N, the loads' layout): the dead
+        loads of the last advance and the foundation's forces."""
+        carried = self.solid.point_forces.copy()
+        if self._foundation_form is not None:
+            carried += self._foundation_forces()
+        return carried
+
+    def nodal_norm(self, f: np.ndarray) -> float:
+        """The Euclidean norm (N) of a nodal force array over the whole tube."""
+        owned = 3 * self.solid.V.dofmap.index_map.size_local
+        return float(np.sqrt(self.mesh.comm.allreduce(float(np.sum(self._summed(f)[:owned] ** 2)), op=MPI.SUM)))
 
     def _foundation_forces(self) -> np.ndarray:
         """The foundation's nodal forces on the tube now (N, Function layout, ghost entries
@@ -212,6 +262,7 @@ class Tube:
         s = self.setup
         inc = Increment(self.stroke, False, 0, 0, 0, 0.0)
         s0, f0, f1 = self.stroke, self.solid.point_forces.copy(), self.loads.copy()
+        u0 = self.solid.u.x.array.copy()
         span = abs(stroke - s0)
         step = 1.0 if span == 0 else s.first_step if self._substep is None else min(1.0, 1.5 * self._substep / span)
         done, cuts = 0.0, 0                      # fraction of the increment reached, cutbacks in a row
@@ -227,7 +278,8 @@ class Tube:
             if self.plug is not None:
                 station = self.plug.value
                 self.plug.set(station + self._plug_rate * (target - self.stroke))
-            self._predicted.x.array[:] = self.solid.u.x.array
+            self._predicted.x.array[:] = self.solid.u.x.array if self._anchor is None else \
+                u0 + part * (self._anchor - u0)
             self.punch.x.array[:] = target
             self.solid.point_forces = f0 + part * (f1 - f0)
             report = self.solid.newton(rtol=s.newton_rtol, atol=s.newton_atol)

@@ -208,6 +208,19 @@ class InnerWall:
         if self.V.mesh.comm.rank == 0:
             m.write_stl(path)
 
+    def per_area(self, triangle: np.ndarray, values: np.ndarray, cells: int) -> np.ndarray:
+        """Values (k,) at the whole wall's triangles ``triangle`` (k,), summed over each wall
+        facet and divided by its reference area (per mm²): an array over the ``cells``
+        local cells (a DG0 layout), 0 off the wall; each rank fills its own facets."""
+        triangle = np.asarray(triangle, dtype=int)
+        mine = self._rank_of[triangle] == self.V.mesh.comm.rank
+        p = self._X_local[self._local_triangles]
+        area = 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
+        sums = np.bincount(self.cells[self._local_of[triangle[mine]]], weights=np.asarray(values, float)[mine],
+                           minlength=cells)
+        areas = np.bincount(self.cells, weights=area, minlength=cells)
+        return np.divide(sums, areas, out=np.zeros(cells), where=areas > 0)
+
     def to_nodes(self, triangle: np.ndarray, barycentric: np.ndarray, forces: np.ndarray) -> np.ndarray:
         """Nodal force array of forces (k, 3) N acting on the whole wall's triangles
         ``triangle`` (k,) at barycentric weights (k, 3): the point X = Σ_j w_j X_j of the

@@ -163,9 +163,10 @@ def _warnings(out: Path):
         summary = json.loads(path.read_text())
     except ValueError:
         return
-    warning = (summary.get("relaxation") or {}).get("warning")
-    if warning:
-        _report(f"warning: {warning}")
+    for part in ("relaxation", "interface"):
+        warning = (summary.get(part) or {}).get("warning")
+        if warning:
+            _report(f"warning: {warning}")
 
 
 def _setting(text: str):

@@ -58,7 +58,15 @@ def accelerator_stages(stages: list[dict], settings: dict, mode: str, write_hist
 def coupled_model(case, dem: dict, tube: dict, material: str) -> dict:
     """The DEM's physics ``dem`` with the tube model's ``tube`` (adapters.fem.Fem.modelled)."""
     return {**dem, **tube, "plasticity": "none" if case.fem.yield_stress is None else material,
-            "coupling": "staggered, one pass per increment (no sub-iterations)"}
+            "coupling": COUPLING[case.coupling.scheme].format(c=case.coupling)}
+
+
+COUPLING = {"staggered": "staggered, one pass per increment (no sub-iterations)",
+            "strong": "strong: the FEM carries the filler's wall stiffness from its contact network (each wall "
+                      "contact's spring in series with its ball's other contacts, compression only, anchored at "
+                      "the wall the filler was relaxed against); FEM and DEM iterated within each increment to a "
+                      "force mismatch of {c.force_tolerance:g} and a wall change of {c.displacement_tolerance:g} t, "
+                      "at most {c.max_iterations} FEM solves (summary interface)"}
 
 
 BULGE_WALLS = ("tube: the dolfinx tube's deformed inner wall (STL swapped every increment); "
@@ -74,6 +82,7 @@ def elbow_model(case, filler_weight: float) -> dict:
         "gravity_test": f"filler weight {filler_weight:.3g} N; gravity "
                         f"{'on' if case.dem.gravity > 0 else 'off'} as the case sets it",
         "filler_stiffness_predictor":
+            "the filler's network (coupling.scheme = strong)" if case.coupling.scheme == "strong" else
             "none" if case.fem.filler_stiffness == 0 else
             f"{case.fem.filler_stiffness:g} N/m^3 Winkler foundation against the wall's normal motion away from "
             "the step's predicted state (fem.tube.Tube._foundation); its force is in history foundation_force",

@@ -284,3 +284,53 @@ def test_one_symbolic_analysis_per_pattern():
     sol = solve(net, force, settings=Settings(geometric=False))
     assert sol.status == "converged" and sol.active_set_changes >= 2 and sol.factorisations >= 2
     assert event.getPerfInfo()["count"] - before == 1
+
+
+def test_the_wall_stiffness_is_each_wall_spring_in_series_with_its_balls_other_contacts():
+    """wall | 0 | 1 | wall along x, then a ball 2 on the first wall touching ball 3 at 60°
+    to the wall normal, and ball 4 on the wall alone: kn in series with kn (1/2), with kn
+    cos² 60° (1/5), with nothing (0). The chain's exact condensed stiffness, three springs
+    in series (kn/3), lies below the estimate, which holds the neighbours."""
+    from orchestrator.accelerator.stiffness import wall_stiffness
+
+    x, c60 = np.array([1.0, 0, 0]), np.array([0.5, np.sqrt(0.75), 0])
+    pairs = np.array([[0, 1], [2, 3]])
+    walls = np.array([0, 1, 2, 4])
+    s = wall_stiffness(5, pairs, np.array([x, c60]), np.full(2, KN), walls, np.array([x, -x, x, x]),
+                       np.full(4, KN))
+    np.testing.assert_allclose(s, [KN / 2, KN / 2, KN / 5, 0.0], rtol=1e-12)
+    assert s[0] > KN / 3
+
+
+def test_the_condensed_stiffness_of_a_chain_is_its_springs_in_series():
+    """wall | 0 | 1 | 2 | wall: moving the first wall, the balls free, meets four springs in
+    series, kn/4; moving both walls in by one unit squeezes the chain by two, S = kn/4 · 2²
+    = kn (to the regularisation of the floppy transverse modes, 1e-9)."""
+    from orchestrator.accelerator.stiffness import condensed_stiffness
+
+    net, _ = chain(0.0)
+    motion = np.zeros((net.m, 3))
+    first = np.flatnonzero(net.is_wall)[0]
+    motion[first] = [1.0, 0, 0]
+    assert condensed_stiffness(net, motion) == pytest.approx(KN / 4, rel=1e-7)
+    walls = np.flatnonzero(net.is_wall)
+    motion[walls[1]] = [-1.0, 0, 0]
+    assert condensed_stiffness(net, motion) == pytest.approx(KN, rel=1e-7)
+
+
+def test_a_ball_between_two_walls_rolls_with_a_sliding_wall():
+    """One ball pressed between walls at x = ±R, the far wall slid along y: with normal
+    springs only nothing resists (the motion is tangential); with sticking tangential
+    springs and the ball's spin it rolls, S = 0 to the regularisation of the free spin
+    about x (2e-4 kn: it is scaled by the mean diagonal, the translations'), against kt/2
+    had the spin been held; the near wall pushed in meets kn/2."""
+    from orchestrator.accelerator.stiffness import condensed_stiffness
+
+    x = np.zeros((1, 3))
+    net = network_from_contacts(np.array([R]), x, np.zeros((0, 2)), np.zeros(0), [0, 0],
+                                [[R - D0, 0, 0], [-(R - D0), 0, 0]], [D0, D0], KN, 0.8 * KN)
+    slide = np.array([[0, 1.0, 0], [0, 0, 0]])
+    assert abs(condensed_stiffness(net, slide, rotations=True)) < 1e-3 * KN
+    assert abs(condensed_stiffness(net, slide)) < 1e-6 * KN
+    push = np.array([[-1.0, 0, 0], [0, 0, 0]])
+    assert condensed_stiffness(net, push, rotations=True) == pytest.approx(KN / 2, rel=1e-3)

@@ -114,3 +114,57 @@ def test_failed_substep_is_undone_halved_and_completed(monkeypatch):
     assert inc.converged and inc.cutbacks == 1 and inc.substeps == 2
     np.testing.assert_allclose(failing.solid.u.x.array, direct.solid.u.x.array, atol=1e-12)
     assert abs(failing.forming_force() / direct.forming_force() - 1) < 1e-9
+
+
+def _filled_tube(blank: Blank, filler_tangent: bool) -> tuple[Tube, np.ndarray]:
+    """A linear elastic tube loaded by the pressure P on its inner wall, as one contact
+    force at each wall triangle's centre; the triangles' reference areas (mm²)."""
+    tube = Tube(TubeSetup(blank, ELASTIC, "linear_elastic", filler_tangent=filler_tangent))
+    corners = tube.wall.points()[tube.wall.triangles]
+    area = 0.5 * np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1)
+    centres = corners.mean(axis=1)
+    radial = centres * [0, 1, 1] / np.linalg.norm(centres[:, 1:], axis=1, keepdims=True)
+    tube.set_wall_forces(np.arange(len(area)), np.full((len(area), 3), 1 / 3), P * area[:, None] * radial)
+    return tube, area
+
+
+def _mid_expansion(tube: Tube) -> float:
+    """The inner wall's mean radial displacement (mm) within 3 mm of mid-length."""
+    X = tube.wall.points()
+    mid = np.abs(X[:, 0] - 15.0) < 3.0
+    return float(np.mean(np.linalg.norm(tube.wall.points(tube.solid.u)[mid, 1:], axis=1)
+                         - np.linalg.norm(X[mid, 1:], axis=1)))
+
+
+@pytest.mark.parametrize("relief", ["capped", "free"])
+def test_the_filler_tangent_is_a_compression_only_foundation(relief):
+    """A linear elastic half tube under a uniform filler pressure P, with the filler's
+    stiffness k per area (set_filler_tangent, anchored at rest). The wall moves away from
+    the filler by w, which relieves k w of the pressure: at mid-length w = w0 / (1 + k w0
+    / P), w0 the response of the same tube without a foundation. With a zero cap (a
+    filler with no pressure to lose) the foundation gives nothing against moving away: w
+    = w0, the thin ring's P ri rm / (E t) within 3 %. The mismatch between the loads and
+    what the tube carries is the relief, k w / P."""
+    blank = Blank(15.0, 0.3, 30.0, around=16, along=6, half=True)
+    tube, area = _filled_tube(blank, filler_tangent=True)
+    k = 50.0                    # N/mm³, about 3 x the tube's hoop stiffness E t / r²
+    tube.set_filler_tangent(np.arange(len(area)), k * area, P * area * (relief == "capped"), anchored=True)
+    assert tube.advance(0.0).converged
+    w = _mid_expansion(tube)
+    mismatch = tube.nodal_norm(tube.loads - tube.filler_forces()) / tube.nodal_norm(tube.loads)
+    if relief == "free":
+        ring = P * blank.inner_radius * (blank.inner_radius + blank.thickness / 2) / (E * blank.thickness)
+        assert w == pytest.approx(ring, rel=0.03) and mismatch < 1e-9
+        return
+    free, _ = _filled_tube(blank, filler_tangent=False)
+    assert free.advance(0.0).converged
+    w0 = _mid_expansion(free)
+    assert w == pytest.approx(w0 / (1 + k * w0 / P), rel=0.01)
+    X, tri = tube.wall.points(), tube.wall.triangles          # the relief: ∫ k w dA, triangle by triangle
+    expansion = np.linalg.norm(tube.wall.points(tube.solid.u)[:, 1:], axis=1) - np.linalg.norm(X[:, 1:], axis=1)
+    relief = k * np.sum(area * expansion[tri].mean(axis=1))
+    nodes = tube.X.reshape(-1, 3) if tube.X.ndim == 1 else tube.X
+    outward = nodes * [0, 1, 1] / np.maximum(np.linalg.norm(nodes[:, 1:], axis=1, keepdims=True), 1e-12)
+    carried = np.sum((tube.filler_forces() - tube.solid.point_forces).reshape(-1, 3) * outward)
+    assert -carried == pytest.approx(relief, rel=0.02)
+    assert 0.5 * relief / (P * area.sum()) < mismatch < k * expansion.max() / P

@@ -47,6 +47,7 @@ class Network:
     friction: np.ndarray | None = None          # (m,) Coulomb coefficient μ
     undefined: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=np.int64))
     branch: np.ndarray | None = None            # (m, 3) x_b − x_a for pairs (m), for the exact geometry
+    rows: np.ndarray | None = None              # (m,) each contact's row in the lists it was built from
 
     @property
     def n(self) -> int:
@@ -142,7 +143,8 @@ def network_from_contacts(radius: np.ndarray, x: np.ndarray, pair_ab: np.ndarray
     Pair normals are the centre-to-centre directions (eq. 2.5), wall normals point from
     the centre to the wall contact point (eq. 2.6). A contact whose branch is shorter
     than ``UNDEFINED_NORMAL``·R has no normal: it is left out and its particles are
-    listed in ``Network.undefined``, to be held fixed by the solver.
+    listed in ``Network.undefined``, to be held fixed by the solver (``Network.rows``:
+    the rows kept, pairs first, then walls).
     """
     pair_ab = np.asarray(pair_ab, dtype=np.int64).reshape(-1, 2)
     wall_particle = np.asarray(wall_particle, dtype=np.int64)
@@ -163,4 +165,5 @@ def network_from_contacts(radius: np.ndarray, x: np.ndarray, pair_ab: np.ndarray
     return Network(radius=np.asarray(radius, dtype=float), a=a[ok], b=b[ok], normal=normal,
                    overlap=np.concatenate([pair_overlap, wall_overlap])[ok],
                    kn=(float(kn) * scale)[ok], kt=(float(kt) * scale)[ok],
-                   tangential_force=tangential[ok], friction=mu[ok], undefined=undefined, branch=branch[ok])
+                   tangential_force=tangential[ok], friction=mu[ok], undefined=undefined, branch=branch[ok],
+                   rows=np.flatnonzero(ok))

@@ -209,3 +209,45 @@ def diagonal_blocks(h: sp.csr_matrix) -> np.ndarray:
     nb = h.shape[0] // 3
     idx = 3 * np.arange(nb)[:, None] + np.arange(3)
     return np.asarray(h[idx.repeat(3, 1).ravel(), np.tile(idx, (1, 3)).ravel()]).reshape(nb, 3, 3)
+
+
+def wall_stiffness(balls: int, pair_ab: np.ndarray, pair_normal: np.ndarray, pair_k: np.ndarray,
+                   wall_ball: np.ndarray, wall_normal: np.ndarray, wall_k: np.ndarray) -> np.ndarray:
+    """Each wall contact's stiffness (N/m) along its normal, the network A Kⁿ Aᵀ condensed
+    onto it with the ball's neighbours held: its spring ``wall_k`` (w,) in series with
+    its ball's other contacts, Σ k (n·n_w)² over the ball's diagonal block. Pairs
+    ``pair_ab`` (m, 2) (0-based balls of ``balls``) with normals (m, 3) and springs (m,);
+    wall contacts on balls ``wall_ball`` (w,) with normals (w, 3). An upper bound of what
+    the bed's normal springs give: its compliance beyond the first ball is left out."""
+    block = np.zeros((balls, 3, 3))
+    for ball, n, k in ((pair_ab[:, 0], pair_normal, pair_k), (pair_ab[:, 1], pair_normal, pair_k),
+                       (wall_ball, wall_normal, wall_k)):
+        np.add.at(block, ball, k[:, None, None] * n[:, :, None] * n[:, None, :])
+    others = np.maximum(np.einsum("wi,wij,wj->w", wall_normal, block[wall_ball], wall_normal) - wall_k, 0.0)
+    return np.divide(wall_k * others, wall_k + others, out=np.zeros(len(wall_k)), where=wall_k + others > 0)
+
+
+def condensed_stiffness(net: Network, motion: np.ndarray, rotations: bool = False, kind: str = "mumps") -> float:
+    """The network's stiffness (N/m) against one motion of its walls: ``motion`` (m, 3)
+    per contact (0 on pairs and on walls that stay), the balls free to follow; with
+    ``rotations`` the sticking tangential springs and the spins too (eq. 3.1's network:
+    a frictional packing's normal springs alone are a mechanism). With the balls'
+    stiffness K (the closed contacts' springs) and f the load the unit motion puts on
+    them, S = Σ kn (n·w)² + Σ kt |P w|² − fᵀ K⁻¹ f: the Schur complement of A K Aᵀ on
+    that motion. Balls no closed contact holds are held; a floppy mode of the rest is
+    regularised (one sparse Cholesky)."""
+    pattern = Pattern(net, rotations)
+    closed = net.overlap > 0
+    kn = np.where(closed, net.kn, 0.0)
+    kt = np.where(closed, net.kt, 0.0) if rotations else None
+    reach = np.einsum("md,md->m", net.normal, motion)
+    f = net.normal_operator(rotations).T @ (kn * reach)
+    s = float(np.sum(kn * reach ** 2))
+    if rotations:
+        slip = motion - net.normal * reach[:, None]
+        f -= net.tangential_operator().T @ (np.repeat(kt, 3) * slip.ravel())
+        s += float(np.sum(kt[:, None] * slip ** 2))
+    data = pattern.values(kn, kt)
+    free = data[pattern.diagonal] > 0
+    x = LinearSolver(pattern, kind).step(pattern.hold(data, free), np.where(free, f, 0.0), singular=True)
+    return s - float(f @ x)

@@ -192,6 +192,23 @@ class Fem(Section):
         return v
 
 
+class Coupling(Section):
+    """elbow: the FEM–DEM increment. "staggered": the paper's section 4, the FEM once with
+    the last DEM state's forces and the constant predictor fem.filler_stiffness. "strong":
+    the FEM with the filler's wall stiffness from its contact network (each wall contact's
+    spring in series with its ball's other contacts, compression only, anchored at the
+    wall the filler was relaxed against), FEM and DEM iterated within the increment until
+    the interface converges."""
+    scheme: Literal["staggered", "strong"] = "staggered"
+    max_iterations: int = Field(8, ge=1, le=100, description="strong: FEM solves per increment at most")
+    displacement_tolerance: float = Field(1e-3, gt=0, le=1, description="strong: largest change of the wall's "
+                                                                         "motion between iterations, fraction of the "
+                                                                         "wall thickness")
+    force_tolerance: float = Field(0.01, gt=0, le=1, description="strong: the DEM's wall forces against those the "
+                                                                 "FEM carried, norm of the difference over the "
+                                                                 "norm of the DEM's")
+
+
 class Die(Section):
     """The rigid die of the elbow scene: its bore follows the tube's centreline (entry
     straight of the blank's length, the bend, an exit straight)."""
@@ -233,6 +250,7 @@ class Case(BaseModel):
     output: Output = Output()
     fem: Fem = Fem()
     die: Die = Die()
+    coupling: Coupling = Coupling()
     limits: Limits = Limits()
 
     @root_validator(skip_on_failure=True)
@@ -268,6 +286,9 @@ class Case(BaseModel):
         if v["scene"] == "elbow" and (tube.bend_angle <= 0 or tube.bend_radius <= 0):
             raise ValueError("tube.bend_angle and tube.bend_radius: the elbow scene needs a bend "
                              "(bend_angle in (0, 180 deg], bend_radius > outer_diameter / 2)")
+        if v["coupling"].scheme == "strong" and v["scene"] != "elbow":
+            raise ValueError(f"coupling.scheme = \"strong\": for the elbow scene, not {v['scene']}; "
+                             "use \"staggered\"")
         if v["symmetry"] == "half":
             if v["scene"] not in ("bulge", "elbow"):
                 raise ValueError(f"symmetry = \"half\": for the coupled scenes (bulge, elbow), not {v['scene']}; "

@@ -8,8 +8,15 @@ One increment, the staggered scheme of the paper's section 4: the FEM with the f
 forces of the previous DEM state → the balls carried with the tube's sections while
 LIGGGHTS' walls follow the new FEM wall in steps of at most load.follow_fraction ball
 diameters → LIGGGHTS relaxes (with the accelerator if asked) → the filler forces for the
-next increment. Forming force = the FEM punch force on the tube + the filler's force on
-the punch face. Units: SI (the FEM's shape measures in mm, as named).
+next increment. The strongly coupled increment (coupling.scheme = "strong") gives the FEM
+the filler's wall stiffness from its contact network as well
+(:func:`orchestrator.accelerator.stiffness.wall_stiffness`, compression only), and
+iterates: the FEM again from the increment's start with the relaxed DEM state's forces,
+the stiffness anchored at the wall they were relaxed against, the balls carried to the
+new wall and relaxed, until the DEM's forces match those the FEM carried and the wall no
+longer moves (the coupling section's tolerances). Forming force = the FEM punch force on
+the tube + the filler's force on the punch face. Units: SI (the FEM's shape measures in
+mm, as named).
 """
 from __future__ import annotations
 
@@ -20,10 +27,13 @@ from pathlib import Path
 
 import numpy as np
 
+from adapters.constants import SYMMETRY_WALL
 from adapters.dem import WallContacts
 from adapters.fem import MM, WallShape, carry
 from meshes.tube import TriMesh, disc
 from orchestrator import summary
+from orchestrator.accelerator.network import network_from_contacts
+from orchestrator.accelerator.stiffness import condensed_stiffness, wall_stiffness
 from orchestrator.energy import Account, contact_energy, kinetic_energy
 from orchestrator.scenes.coupled import Coupled
 from orchestrator.scenes.filler import FillerScene, SceneError
@@ -60,6 +70,9 @@ class ElbowScene(Coupled, FillerScene):
     account: Account | None = None
     limits_passed: dict = {}   # limits.warn_only: name → the cause at its first passage (replaced, never mutated)
     walls: WallContacts        # the wall contacts of the last relaxed DEM state: the next increment's loads
+    tangent = np.zeros(0)      # strong: their stiffnesses (N/m), the next increment's filler tangent
+    column = (0.0, 0.0)        # strong: the filler column's stiffness (N/m) and force (N) on the front plug
+    interfaces: list = []      # strong: each increment's iterations (replaced, never mutated)
 
     def open(self, point=None):
         """The tube, the walls on its inner wall and LIGGGHTS."""
@@ -68,6 +81,13 @@ class ElbowScene(Coupled, FillerScene):
 
     def reopen(self, point):
         self.open(point)
+        if self.strong:
+            self.fem.set_filler_tangent(self.walls, self.dem.wall_index("tube"), self.tangent, anchored=False,
+                                        front=self.column)
+
+    @property
+    def strong(self) -> bool:
+        return self.case.coupling.scheme == "strong"
 
     def domain(self) -> tuple[float, ...]:
         """LIGGGHTS' box: around the die's bore from the blank's rear end to where the
@@ -103,8 +123,7 @@ class ElbowScene(Coupled, FillerScene):
         self.settle("settle")
         self.precompress()
         state = self.measure()
-        self.walls = state["walls"]
-        self.load_filler(self.walls)
+        self.load_filler(state)
         if self.precompression is not None:
             state = self.preload_tube()
             self.precompression["tube_preloaded"] = True
@@ -149,8 +168,7 @@ class ElbowScene(Coupled, FillerScene):
         self.advance_tube(None, time.perf_counter())
         self.follow_tube(before, self.fem.wall())
         state = self.settle("precompress: the tube under the filler")
-        self.walls = state["walls"]
-        self.load_filler(self.walls)
+        self.load_filler(state)
         return state
 
     def punch_push(self, walls) -> float:
@@ -168,11 +186,14 @@ class ElbowScene(Coupled, FillerScene):
         docstring; the relaxed state checked, the limits too."""
         self.inject_solver_faults(k)
         before, u, start = self.fem.wall(), self.fem.displacement(), self.fem.stroke
+        snapshot = self.fem.snapshot() if self.strong else None
+        label = f"increment {k} (stroke {stroke * 1e3:.4g} mm)"
         fem = self.advance_tube(stroke, time.perf_counter())
         self.follow_tube(before, self.fem.wall())
-        state = self.relax(f"increment {k} (stroke {stroke * 1e3:.4g} mm)")
-        self.walls = state["walls"]
-        fem["forces"] = self.load_filler(self.walls)
+        state = self.relax(label)
+        if self.strong:
+            state = self.converge_interface(label, stroke, snapshot, state, fem)
+        fem["forces"] = self.load_filler(state)
         self.account.step(start, stroke, self.punch_push(self.walls), self.case.mirror * self.fem.filler_work(u))
         self.record_tube(k, fem)
         row = self.record(k, stroke, state, fem)
@@ -198,13 +219,81 @@ class ElbowScene(Coupled, FillerScene):
             frames = new
         self.follow_updates += steps
 
-    def load_filler(self, walls: WallContacts) -> np.ndarray:
+    def converge_interface(self, label: str, stroke: float, snapshot: dict, state: dict, fem: dict) -> dict:
+        """The iterations of a strongly coupled increment after its first FEM solve and
+        relaxation (the module docstring), the FEM's counts added to ``fem``. Returns the
+        last relaxed state; its record in :attr:`interface`, and a warning where the
+        interface did not reach the coupling section's tolerances."""
+        c = self.case.coupling
+        tolerance = c.displacement_tolerance * self.fem.thickness_mm
+        rows, previous = [], None
+        while True:
+            wall = self.fem.wall()
+            self.load_filler(state, anchored=None)
+            mismatch = self.fem.filler_mismatch()
+            change = math.nan if previous is None else float(np.abs(wall.points - previous.points).max())
+            converged = mismatch <= c.force_tolerance and not change > tolerance
+            rows.append({"force_mismatch": mismatch, "wall_change_mm": change})
+            self.say(f"  interface {len(rows)}: force mismatch {100 * mismatch:.3g} % (tolerance "
+                     f"{100 * c.force_tolerance:g} %), wall change {change:.3g} mm (tolerance {tolerance:.3g} mm)")
+            if converged or len(rows) >= c.max_iterations:
+                break
+            self.load_filler(state, anchored=True)
+            self.fem.restore(snapshot)
+            again = self.advance_tube(stroke, time.perf_counter())
+            for key in ("newton_iterations", "cutbacks", "time_s"):
+                fem[key] += again[key]
+            self.follow_tube(wall, self.fem.wall())
+            state = self.relax(f"{label}, interface iteration {len(rows) + 1}")
+            previous = wall
+        if not converged:
+            self.say(f"  warning: {label}: the interface did not converge in coupling.max_iterations = "
+                     f"{c.max_iterations} FEM solves (force mismatch {100 * mismatch:.3g} %, wall change "
+                     f"{change:.3g} mm)")
+        self.interfaces = self.interfaces + [{"iterations": len(rows), "converged": converged,
+                                              "force_mismatch": mismatch, "wall_change_mm": change,
+                                              "mismatches": [r["force_mismatch"] for r in rows]}]
+        return state
+
+    def load_filler(self, state: dict, anchored: bool | None = False) -> np.ndarray:
         """The filler forces of a relaxed DEM state onto the FEM, the loads of the next
-        increment: the tube wall's contacts onto its nodes, the front plug's onto the
-        front face. Returns the wall contact forces (k, 3) N."""
-        force = self.fem.set_wall_loads(walls, self.dem.wall_index("tube"))
+        FEM solve: the tube wall's contacts onto its nodes, the front plug's onto the front
+        face; in the strong scheme also the filler's wall stiffness, ``anchored`` at the
+        present wall, or (False) for the next increment's first solve at its extrapolated
+        motion, or (None) not yet. The state's wall contacts become :attr:`walls`. Returns
+        their forces on the tube wall (k, 3) N."""
+        walls = self.walls = state["walls"]
+        tube = self.dem.wall_index("tube")
+        force = self.fem.set_wall_loads(walls, tube)
         self.fem.add_plug_load(walls, self.dem.wall_index("front"), self.fem.wall().frames()[0][-1])
+        if self.strong and anchored is not None:
+            self.tangent, self.column = self.filler_stiffness(state)
+            self.fem.set_filler_tangent(walls, tube, self.tangent, anchored, front=self.column)
         return force
+
+    def filler_stiffness(self, state: dict) -> tuple[np.ndarray, tuple[float, float]]:
+        """The filler's stiffness on the tube in the state ``state``: each wall contact's
+        along its normal (N/m, :func:`orchestrator.accelerator.stiffness.wall_stiffness`),
+        and the filler column's against the front plug's motion along the tube with its
+        force that way ((N/m, N), the network condensed on that motion,
+        :func:`orchestrator.accelerator.stiffness.condensed_stiffness`, for a
+        frictional filler with its sticking tangential springs and spins: its normal
+        springs alone are a mechanism, 80 N/m against 3.8e8 at kn 2e7). Symmetry walls at
+        their own stiffness."""
+        pairs, walls, mat, dem = state["pairs"], state["walls"], self.contact, self.dem
+        symmetry = dem.wall_index(SYMMETRY_WALL) if SYMMETRY_WALL in dem.walls else None
+        factor, _ = mat.walls(walls.mesh, symmetry)
+        arm = walls.point - walls.x
+        normal = arm / np.linalg.norm(arm, axis=1, keepdims=True)
+        contacts = wall_stiffness(dem.lmp.natoms, np.c_[pairs.i, pairs.j] - 1, pairs.normal,
+                                  np.full(len(pairs), mat.kn), walls.particle - 1, normal, mat.kn * factor)
+        net = network_from_contacts(dem.radii(), dem.positions(), np.c_[pairs.i, pairs.j] - 1, pairs.overlap,
+                                    walls.particle - 1, walls.point, walls.overlap, mat.kn, mat.kt,
+                                    wall_stiffness=factor)
+        axis = self.fem.wall().frames()[1][-1][:, 0]
+        front = np.r_[np.zeros(len(pairs), bool), walls.mesh == dem.wall_index("front")][net.rows]
+        column = condensed_stiffness(net, np.where(front[:, None], axis, 0.0), rotations=mat.frictional)
+        return contacts, (column, float(walls.force[walls.mesh == dem.wall_index("front")].sum(axis=0) @ -axis))
 
     def check_limits(self, row: dict):
         """Stop the run (a SceneError naming the cause) where the increment just recorded
@@ -262,6 +351,8 @@ class ElbowScene(Coupled, FillerScene):
                "max_die_penetration_mm": self.fem.max_penetration_mm(),
                "max_overlap_ratio": float(np.r_[state["pairs"].overlap, walls.overlap, 0.0].max() / radius),
                **{f"energy_{k}": v for k, v in energy.items()},
+               **({f"interface_{k}": v for k, v in self.interfaces[-1].items() if k != "mismatches"}
+                  if self.strong else {}),
                **self.progress.clocks(), "dem_time_s": self.dem.run_time, "fem_time_s": self.fem_time}
         if self.symmetry_broken(row):
             self.say(f"  warning: {self.symmetry_check(row)}")
@@ -320,20 +411,40 @@ class ElbowScene(Coupled, FillerScene):
 
     def checkpoint_state(self) -> tuple[dict, dict[str, np.ndarray]]:
         """Besides the scene's: the punch face's offset, the counts, the account and the
-        filler forces the next FEM increment is loaded with."""
+        filler forces (strong: and stiffnesses) the next FEM increment is loaded with."""
         values, arrays = super().checkpoint_state()
         values.update(plug_offset=self.plug_offset, follow_updates=self.follow_updates,
                       precompression=self.precompression, account=self.account.values(),
-                      limits_passed=self.limits_passed)
+                      limits_passed=self.limits_passed, interfaces=self.interfaces, column=self.column)
         arrays.update({f"walls.{f.name}": getattr(self.walls, f.name) for f in fields(WallContacts)})
+        arrays["tangent"] = self.tangent
         return values, arrays
 
     def restore_state(self, values: dict, arrays: dict[str, np.ndarray]):
         super().restore_state(values, arrays)
         self.plug_offset, self.follow_updates = values["plug_offset"], values["follow_updates"]
         self.precompression, self.account = values["precompression"], Account(**values["account"])
-        self.limits_passed = values["limits_passed"]
+        self.limits_passed, self.interfaces = values["limits_passed"], values["interfaces"]
+        self.column = tuple(values["column"])
         self.walls = WallContacts(**{f.name: arrays[f"walls.{f.name}"] for f in fields(WallContacts)})
+        self.tangent = arrays["tangent"]
+
+    def interface_summary(self) -> dict:
+        """The strong scheme's interface over the run: FEM solves per increment, the
+        increments that did not converge, the largest final force mismatch."""
+        rows, c = self.interfaces, self.case.coupling
+        its = [r["iterations"] for r in rows]
+        late = [i for i, r in enumerate(rows, 1) if not r["converged"]]
+        out = {"scheme": "strong", "force_tolerance": c.force_tolerance,
+               "displacement_tolerance_t": c.displacement_tolerance, "iterations_per_increment": its,
+               "mean_iterations": float(np.mean(its)) if its else None, "unconverged_increments": late,
+               "largest_force_mismatch": max((r["force_mismatch"] for r in rows), default=None), "warning": None}
+        if late:
+            out["warning"] = (f"{len(late)} of {len(rows)} increments ended above the interface tolerances (force "
+                              f"mismatch {100 * c.force_tolerance:g} %, wall change {c.displacement_tolerance:g} t) "
+                              f"after coupling.max_iterations = {c.max_iterations} FEM solves; the largest final "
+                              f"mismatch {100 * out['largest_force_mismatch']:.3g} %")
+        return out
 
     def finish(self):
         from orchestrator.plots import plot_elbow
@@ -350,6 +461,8 @@ class ElbowScene(Coupled, FillerScene):
         out["model"].update(summary.elbow_model(self.case, self.filler_weight()))
         out.update(wall_updates=self.follow_updates, precompression=self.precompression,
                    limits_passed=self.limits_passed)
+        if self.strong:
+            out["interface"] = self.interface_summary()
         row = self.last_row
         if row is not None:
             out["model"]["symmetry_check"] = self.symmetry_check(row)
@@ -360,5 +473,7 @@ class ElbowScene(Coupled, FillerScene):
                        energy_balance={k[7:]: row[k] for k in row if k.startswith("energy_")})
         acc = out.get("accelerator_stages") or {}
         out["accel_time_s"] = acc.get("solve_time_s", 0.0)
-        out["status"] = "completed" if status == "ok" else status
+        unconverged = (out.get("interface") or {}).get("warning")
+        out["status"] = status if status != "ok" else "completed, interface not converged" if unconverged else \
+            "completed"
         return out

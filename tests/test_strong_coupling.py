@@ -1,0 +1,56 @@
+"""The strongly coupled elbow increment (coupling.scheme = "strong"): the half model of the
+small elbow (tests/test_elbow.py) through one increment of 1.25 mm, FEM and LIGGGHTS
+iterated on the filler's network stiffness. Units: SI, the FEM in mm."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from adapters.fem import MM
+from orchestrator.case import parse_case
+from tests.test_elbow import ROOT, STEP_MM, small_elbow
+
+pytestmark = [pytest.mark.slow]
+
+
+@pytest.fixture(scope="module")
+def strong(tmp_path_factory):
+    """The scene after one strongly coupled increment (at most 3 FEM solves), its summary."""
+    from orchestrator.stage import Stage
+
+    data = small_elbow()
+    data.update(symmetry="half", coupling={"scheme": "strong", "max_iterations": 3})
+    data["load"].update(stroke=f"{STEP_MM} mm", increments=1)
+    stage = Stage(parse_case(data), ROOT / "cases" / "elbow.toml", tmp_path_factory.mktemp("strong"))
+    stage.initialise()
+    stage.scene.increment(1, STEP_MM * MM)
+    stage.increment_done(1)
+    return stage.scene, stage.finalise()
+
+
+def test_the_interface_iterations_bring_the_fem_and_the_dem_together(strong):
+    """Each FEM solve after the first starts from the DEM's forces and the filler's network
+    stiffness: the mismatch between the DEM's wall forces and those the FEM carried falls
+    to below half its first value, and the summary reports what it reached."""
+    scene, summary = strong
+    record = scene.interfaces[-1]
+    mismatches = record["mismatches"]
+    assert len(mismatches) >= 2 and mismatches[-1] < 0.5 * mismatches[0], mismatches
+    interface = summary["interface"]
+    assert interface["iterations_per_increment"] == [len(mismatches)]
+    assert interface["largest_force_mismatch"] == pytest.approx(mismatches[-1])
+    assert (interface["warning"] is None) == record["converged"]
+    assert summary["status"] == ("completed" if record["converged"] else "completed, interface not converged")
+    assert summary["model"]["coupling"].startswith("strong")
+    assert scene.column[0] > 0 and scene.column[1] > 0     # the filler column's stiffness and force on the front plug
+
+
+def test_the_strongly_coupled_tube_is_in_equilibrium_with_its_filler(strong):
+    """Punch + die + leading plug + the DEM's dead loads + the filler's network stiffness
+    sum to zero along the punch axis, to the Newton tolerance."""
+    scene, _ = strong
+    tube = scene.fem.tube
+    terms = np.array([tube.forming_force(), tube.die_reaction()[0], tube.plug_reaction()[0],
+                      tube.solid.point_forces.reshape(-1, 3)[:, 0].sum(), tube.foundation_force()[0]])
+    assert np.abs(terms).max() > 10
+    assert abs(terms.sum()) < 1e-4 * np.abs(terms).max(), terms
