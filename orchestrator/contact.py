@@ -28,6 +28,27 @@ def hertz_stiffness(young: float, poisson: float, diameter: float, mass: float, 
     return kn, kn * 2 * (1 - poisson) / (2 - poisson)
 
 
+COORDINATION = 5.0   # contacts per ball of the filler: 2 x 4,866 pairs over 1,945 balls in elbow-small's pressed bed
+SOLID_FRACTION = 0.6  # the bed's, where the case gives a ball count instead of a fill fraction
+
+
+def operating_force(pressure: float, diameter: float, solid_fraction: float,
+                    coordination: float = COORDINATION) -> float:
+    """The mean contact force (N) of a bed of equal balls under the mean pressure
+    ``pressure`` (Pa): p = φ Z ⟨f⟩ / (π d²) (the stress of a contact network, σ = Σ f ⊗ l
+    / V, with l = d and N Z / 2 contacts in N π d³ / (6 φ))."""
+    return math.pi * diameter ** 2 * pressure / (solid_fraction * coordination)
+
+
+def hertz_at_force(young: float, poisson: float, diameter: float, force: float) -> tuple[float, float]:
+    """(kn, kt) N/m of equal balls from E (Pa) and ν: the Hertz tangent at the contact
+    force ``force`` (N), kn = dF/dδ = (6 E*² R* F)^(1/3), E* = E / (2 (1 − ν²)), R* = d/4,
+    and Mindlin's kt = kn·2(1−ν)/(2−ν)."""
+    e_eff, r_eff = young / (2 * (1 - poisson ** 2)), diameter / 4
+    kn = (6 * e_eff ** 2 * r_eff * force) ** (1 / 3)
+    return kn, kn * 2 * (1 - poisson) / (2 - poisson)
+
+
 def critical_timestep(mass: float, kn: float, kt: float) -> float:
     """sqrt(m / k) (s), k = max(kn, 2.5 kt): Verlet's limit for the stiffest mode of a chain
     of balls, the rotational mode of a sheared ball (2.5 kt) included. The margin holds for
@@ -49,17 +70,27 @@ class ContactModel:
     damping: float = 0.0      # normal dashpot, fraction of critical
     viscous: float = 0.0      # 1/s, global drag rate c
     timestep: float = 0.0     # s, the DEM time step
+    stiffness: str = "given"  # where kn and kt come from, in words
 
     @classmethod
     def from_sections(cls, p, dem) -> "ContactModel":
         """The model of a case's ``particles`` and ``dem`` sections (:mod:`orchestrator.case`)."""
         if p.kn is not None:
             kn, kt = p.kn, p.kt if p.kt is not None else p.kn
+            origin = "given (particles.kn, kt)"
+        elif p.operating_pressure is not None:
+            phi = p.fill_fraction if p.fill_fraction is not None else SOLID_FRACTION
+            force = operating_force(p.operating_pressure, p.diameter, phi)
+            kn, kt = hertz_at_force(p.youngs_modulus, p.poisson_ratio, p.diameter, force)
+            origin = (f"Hertz tangent at the mean contact force {force:.3g} N of a bed at particles.operating_pressure "
+                      f"{p.operating_pressure / 1e6:g} MPa (solid fraction {phi:g}, {COORDINATION:g} contacts per "
+                      f"ball), E {p.youngs_modulus / 1e9:g} GPa, nu {p.poisson_ratio:g}; kt Mindlin's")
         else:
             kn, kt = hertz_stiffness(p.youngs_modulus, p.poisson_ratio, p.diameter, p.mass, p.characteristic_velocity)
+            origin = f"Hertz linearised at the impact velocity {p.characteristic_velocity:g} m/s"
         step = dem.timestep if dem.timestep is not None else \
             dem.timestep_fraction * critical_timestep(p.mass, kn, kt)
-        return cls(kn, kt, p.friction, p.wall_friction, p.mass, dem.damping, dem.viscous_damping, step)
+        return cls(kn, kt, p.friction, p.wall_friction, p.mass, dem.damping, dem.viscous_damping, step, origin)
 
     @property
     def frictional(self) -> bool:

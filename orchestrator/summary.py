@@ -31,6 +31,7 @@ def dem_model(case, contact) -> dict:
     return {
         "dem": "LIGGGHTS, linear spring-dashpot (hooke/stiffness), normal force never attractive",
         "kn_N_per_m": contact.kn, "kt_N_per_m": contact.kt if frictional else None,
+        "stiffness": contact.stiffness,
         "tangential_springs": "history, Coulomb limit" if frictional else "none (frictionless)",
         "rotations": frictional,
         "gravity": case.dem.gravity > 0,

@@ -50,6 +50,7 @@ BAD = {
     "unknown scene": (edit(None, "scene", "fly"), "scene"),
     "unknown accelerator mode": (edit("accelerator", "mode", "fast"), "accelerator.mode"),
     "unknown element": (edit("fem", "element", "reduced"), "fem.element"),
+    "operating pressure with kn": (edit("particles", "operating_pressure", "2 MPa"), "operating_pressure"),
     "unknown coupling scheme": (edit("coupling", "scheme", "implicit"), "coupling.scheme"),
     "strong coupling of a DEM-only scene": (edit("coupling", "scheme", "strong"), "coupling.scheme"),
     "coupling force tolerance 0": (edit("coupling", "force_tolerance", 0.0), "coupling.force_tolerance"),

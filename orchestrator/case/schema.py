@@ -96,6 +96,7 @@ class Particles(Section):
     youngs_modulus: Optional[float] = Q("Pa", None, gt=0, le=1e13)
     poisson_ratio: Optional[float] = Field(None, ge=0, lt=0.5)
     characteristic_velocity: float = Q("m/s", 1.0, gt=0)
+    operating_pressure: Optional[float] = Q("Pa", None, gt=0, le=1e9)   # with youngs_modulus: Hertz at its contact force
     friction: float = Field(0.05, ge=0, le=10)
     wall_friction: float = Field(0.05, ge=0, le=10)
     fill_fraction: Optional[float] = Field(None, gt=0, le=0.64)
@@ -111,6 +112,9 @@ class Particles(Section):
             raise ValueError("give kn/kt or youngs_modulus/poisson_ratio, not both")
         if v["youngs_modulus"] is not None and v["poisson_ratio"] is None:
             raise ValueError("poisson_ratio is required with youngs_modulus (0 <= nu < 0.5)")
+        if v["operating_pressure"] is not None and v["youngs_modulus"] is None:
+            raise ValueError("operating_pressure: the stiffness at a bed pressure needs youngs_modulus and "
+                             "poisson_ratio, not kn")
         return v
 
     @property
