@@ -230,6 +230,16 @@ class Fem:
         """A copy of the nodal displacement (FEM layout), for :meth:`filler_work`."""
         return self.tube.solid.u.x.array.copy()
 
+    def set_displacement(self, u: np.ndarray):
+        """The nodal displacement (FEM layout, as :meth:`displacement` gives it) set to
+        ``u``: a wall to relax the filler against; the tube's state is not updated."""
+        self.tube.solid.u.x.array[:] = u
+
+    def dot(self, a: np.ndarray, b: np.ndarray) -> float:
+        """a · b over the tube's owned dofs (mm², arrays of :meth:`displacement`'s layout)."""
+        owned = 3 * self.tube.solid.V.dofmap.index_map.size_local
+        return self.comm.allreduce(float(a[:owned] @ b[:owned]), op=MPI.SUM)
+
     def filler_work(self, before: np.ndarray) -> float:
         """Work (J) of the filler's nodal forces on the wall since the displacement
         ``before``: the mean of the loads carried and those set for the next advance."""

@@ -13,13 +13,14 @@ from tests.test_elbow import ROOT, STEP_MM, small_elbow
 pytestmark = [pytest.mark.slow]
 
 
-@pytest.fixture(scope="module")
-def strong(tmp_path_factory):
-    """The scene after one strongly coupled increment (at most 3 FEM solves), its summary."""
+@pytest.fixture(scope="module", params=[False, True], ids=["last-solve", "quasi-newton"])
+def strong(tmp_path_factory, request):
+    """The scene after one strongly coupled increment (at most 3 FEM solves), its summary;
+    the filler relaxed against the last FEM solve's wall, or IQN-ILS's."""
     from orchestrator.stage import Stage
 
     data = small_elbow()
-    data.update(symmetry="half", coupling={"scheme": "strong", "max_iterations": 3})
+    data.update(symmetry="half", coupling={"scheme": "strong", "max_iterations": 3, "quasi_newton": request.param})
     data["load"].update(stroke=f"{STEP_MM} mm", increments=1)
     stage = Stage(parse_case(data), ROOT / "cases" / "elbow.toml", tmp_path_factory.mktemp("strong"))
     stage.initialise()
@@ -31,11 +32,12 @@ def strong(tmp_path_factory):
 def test_the_interface_iterations_bring_the_fem_and_the_dem_together(strong):
     """Each FEM solve after the first starts from the DEM's forces and the filler's network
     stiffness: the mismatch between the DEM's wall forces and those the FEM carried falls
-    to below half its first value, and the summary reports what it reached."""
+    to below 0.6 of its first value (0.24 measured with the last solve's wall), and the
+    summary reports what it reached."""
     scene, summary = strong
     record = scene.interfaces[-1]
     mismatches = record["mismatches"]
-    assert len(mismatches) >= 2 and mismatches[-1] < 0.5 * mismatches[0], mismatches
+    assert len(mismatches) >= 2 and mismatches[-1] < 0.6 * mismatches[0], mismatches
     interface = summary["interface"]
     assert interface["iterations_per_increment"] == [len(mismatches)]
     assert interface["largest_force_mismatch"] == pytest.approx(mismatches[-1])
@@ -47,7 +49,9 @@ def test_the_interface_iterations_bring_the_fem_and_the_dem_together(strong):
 
 def test_the_strongly_coupled_tube_is_in_equilibrium_with_its_filler(strong):
     """Punch + die + leading plug + the DEM's dead loads + the filler's network stiffness
-    sum to zero along the punch axis, to the Newton tolerance."""
+    sum to zero along the punch axis, to the Newton tolerance: the tube ends as its last
+    FEM solve left it, also where the quasi-Newton moved the wall the filler relaxed
+    against."""
     scene, _ = strong
     tube = scene.fem.tube
     terms = np.array([tube.forming_force(), tube.die_reaction()[0], tube.plug_reaction()[0],

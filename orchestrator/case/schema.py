@@ -205,6 +205,8 @@ class Coupling(Section):
     the interface converges."""
     scheme: Literal["staggered", "strong"] = "staggered"
     max_iterations: int = Field(8, ge=1, le=100, description="strong: FEM solves per increment at most")
+    quasi_newton: bool = Field(False, description="strong: the next wall from IQN-ILS over the increment's "
+                                                  "iterations (orchestrator.quasi_newton), else the last FEM solve's")
     displacement_tolerance: float = Field(1e-3, gt=0, le=1, description="strong: largest change of the wall's "
                                                                          "motion between iterations, fraction of the "
                                                                          "wall thickness")

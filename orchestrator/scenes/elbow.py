@@ -35,6 +35,7 @@ from orchestrator import summary
 from orchestrator.accelerator.network import network_from_contacts
 from orchestrator.accelerator.stiffness import condensed_stiffness, wall_stiffness
 from orchestrator.energy import Account, contact_energy, kinetic_energy
+from orchestrator.quasi_newton import InterfaceQuasiNewton
 from orchestrator.scenes.coupled import Coupled
 from orchestrator.scenes.filler import FillerScene, SceneError
 
@@ -226,7 +227,8 @@ class ElbowScene(Coupled, FillerScene):
         interface did not reach the coupling section's tolerances."""
         c = self.case.coupling
         tolerance = c.displacement_tolerance * self.fem.thickness_mm
-        rows, previous = [], None
+        rows, previous, solved = [], None, None
+        iqn = InterfaceQuasiNewton(self.fem.dot) if c.quasi_newton else None
         while True:
             wall = self.fem.wall()
             self.load_filler(state, anchored=None)
@@ -239,13 +241,19 @@ class ElbowScene(Coupled, FillerScene):
             if converged or len(rows) >= c.max_iterations:
                 break
             self.load_filler(state, anchored=True)
+            relaxed_on = self.fem.displacement()
             self.fem.restore(snapshot)
             again = self.advance_tube(stroke, time.perf_counter())
             for key in ("newton_iterations", "cutbacks", "time_s"):
                 fem[key] += again[key]
+            if iqn is not None:          # the filler next relaxes against the quasi-Newton's wall
+                solved = self.fem.snapshot()
+                self.fem.set_displacement(iqn.next_input(relaxed_on, self.fem.displacement()))
             self.follow_tube(wall, self.fem.wall())
             state = self.relax(f"{label}, interface iteration {len(rows) + 1}")
             previous = wall
+        if solved is not None:           # the tube as its last FEM solve left it
+            self.fem.restore(solved)
         if not converged:
             self.say(f"  warning: {label}: the interface did not converge in coupling.max_iterations = "
                      f"{c.max_iterations} FEM solves (force mismatch {100 * mismatch:.3g} %, wall change "
