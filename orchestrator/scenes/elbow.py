@@ -223,7 +223,7 @@ class ElbowScene(Coupled, FillerScene):
     def converge_interface(self, label: str, stroke: float, snapshot: dict, state: dict, fem: dict) -> dict:
         """The iterations of a strongly coupled increment after its first FEM solve and
         relaxation (the module docstring), the FEM's counts added to ``fem``. Returns the
-        last relaxed state; its record in :attr:`interface`, and a warning where the
+        last relaxed state; its record in :attr:`interfaces`, and a warning where the
         interface did not reach the coupling section's tolerances."""
         c = self.case.coupling
         tolerance = c.displacement_tolerance * self.fem.thickness_mm
