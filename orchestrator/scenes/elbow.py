@@ -299,9 +299,10 @@ class ElbowScene(Coupled, FillerScene):
                                     walls.particle - 1, walls.point, walls.overlap, mat.kn, mat.kt,
                                     wall_stiffness=factor)
         axis = self.fem.wall().frames()[1][-1][:, 0]
-        front = np.r_[np.zeros(len(pairs), bool), walls.mesh == dem.wall_index("front")][net.rows]
+        on_front = walls.mesh == dem.wall_index("front")
+        front = np.r_[np.zeros(len(pairs), bool), on_front][net.rows]
         column = condensed_stiffness(net, np.where(front[:, None], axis, 0.0), rotations=mat.frictional)
-        return contacts, (column, float(walls.force[walls.mesh == dem.wall_index("front")].sum(axis=0) @ -axis))
+        return contacts, (column, float(walls.force[on_front].sum(axis=0) @ -axis))
 
     def check_limits(self, row: dict):
         """Stop the run (a SceneError naming the cause) where the increment just recorded
