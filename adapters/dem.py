@@ -56,11 +56,14 @@ def type_matrix(ball: float, wall: float, symmetry: float) -> str:
 
 
 def damping_properties(gamma: float, gamma_wall: float) -> dict[str, str]:
-    """setup.in's normal and tangential damping (1/s) by type pair: ``gamma`` between
-    balls, ``gamma_wall`` at walls; the symmetry plane damps as the mirror pair, the
-    pair's normal damping and no tangential damping (the image slides with the ball,
-    and LIGGGHTS damps sliding without the Coulomb limit)."""
-    return {"gamman": type_matrix(gamma, gamma_wall, gamma), "gammat": type_matrix(gamma, gamma_wall, 0.0)}
+    """setup.in's normal and tangential damping (1/s) by type pair: normal damping
+    ``gamma`` between balls, ``gamma_wall`` at walls, the symmetry plane as the mirror
+    pair; no tangential dashpot anywhere. LIGGGHTS' tangential dashpot (gammat, hooke
+    with tangential history) feeds energy into a pressed frictional filler: in
+    elbow-small's pressed bed with gammat = gamman the unbalanced ratio held at 3.9 %
+    and the kinetic energy at 3e-6 J for 20 ms with every wall still (9e-4 J at
+    μ = 0.5); with gammat = 0 the same state fell to a ratio of 6e-5 in 1.9 ms."""
+    return {"gamman": type_matrix(gamma, gamma_wall, gamma), "gammat": type_matrix(0.0, 0.0, 0.0)}
 
 
 def contact_properties(kn: float, kt: float, gamma: float, gamma_wall: float, friction: float,

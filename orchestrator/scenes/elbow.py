@@ -40,6 +40,7 @@ from orchestrator.scenes.coupled import Coupled
 from orchestrator.scenes.filler import FillerScene, SceneError
 
 PRECOMPRESS_STEPS = 20
+PRELOAD_SOLVES = 8      # FEM solves at stroke 0 at most, until the tube carries the filler's forces
 ASYMMETRY = 0.5         # x wall thickness: a full model's wall further from its mirror image broke the symmetry
 
 
@@ -127,7 +128,6 @@ class ElbowScene(Coupled, FillerScene):
         self.load_filler(state)
         if self.precompression is not None:
             state = self.preload_tube()
-            self.precompression["tube_preloaded"] = True
         self.account = Account(filler_initial=self.filler_energy(state)[0], punch_face_force=self.punch_push(self.walls),
                                tube_initial=self.tube_energy())
         self.say(f"elbow: {self.dem.lmp.natoms} balls, FEM {self.fem.dofs} dofs, filler weight "
@@ -162,14 +162,28 @@ class ElbowScene(Coupled, FillerScene):
         self.precompression = {"offset_m": self.plug_offset, "force_N": force, "target_N": target}
 
     def preload_tube(self) -> dict:
-        """The pressed filler's forces on the tube before the punch moves (an FEM step at
-        stroke 0), the balls carried with the wall and relaxed again: the state bending
-        starts from, so that the first increment's loads do not rise from nothing."""
-        before = self.fem.wall()
-        self.advance_tube(None, time.perf_counter())
-        self.follow_tube(before, self.fem.wall())
-        state = self.settle("precompress: the tube under the filler")
-        self.load_filler(state)
+        """The pressed filler's forces on the tube before the punch moves: FEM solves at
+        stroke 0, the balls carried with the wall and relaxed after each, until the loads
+        the tube carries match the relaxed filler's within coupling.force_tolerance (at
+        most PRELOAD_SOLVES, or until the mismatch grows). The state bending starts from,
+        so that the first increment's loads neither rise from nothing nor jump by the
+        filler's response to the tube's expansion (a short elbow-small: one solve left 18 %
+        and a first 0.5 mm increment's energy residual of -6.2 %, six solves 0.9 % and
+        -2.5 %). Its solves and last mismatch are in :attr:`precompression`."""
+        tolerance, last = self.case.coupling.force_tolerance, math.inf
+        for solves in range(1, PRELOAD_SOLVES + 1):
+            before = self.fem.wall()
+            self.advance_tube(None, time.perf_counter())
+            self.follow_tube(before, self.fem.wall())
+            state = self.settle("precompress: the tube under the filler")
+            self.load_filler(state)
+            mismatch = self.fem.filler_mismatch()
+            self.say(f"precompress: tube solve {solves}, its loads against the relaxed filler's {100 * mismatch:.3g} % "
+                     f"(coupling.force_tolerance {100 * tolerance:g} %)")
+            if mismatch <= tolerance or mismatch >= last:
+                break
+            last = mismatch
+        self.precompression.update(tube_preloaded=True, tube_solves=solves, tube_mismatch=mismatch)
         return state
 
     def punch_push(self, walls) -> float:
