@@ -100,6 +100,16 @@ def elbow_model(case, filler_weight: float) -> dict:
     }
 
 
+def shortfalls(summary: dict) -> list[str]:
+    """What a completed run's ``summary`` did not reach, for its status: "interface not
+    converged" (the strong scheme's tolerances), "increments not relaxed" (an increment's
+    DEM state loaded the tube above the relaxation tolerance)."""
+    return [text for text, short in (
+        ("interface not converged", (summary.get("interface") or {}).get("warning")),
+        ("increments not relaxed", (summary.get("relaxation") or {}).get("increments_above_tolerance")))
+        if short]
+
+
 def relaxation(relaxations: list[dict], tolerance: float) -> dict:
     """How the run's relaxations ended against their ``tolerance``: counts, the worst
     ratio, and a warning where any ended above it."""

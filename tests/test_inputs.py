@@ -173,6 +173,7 @@ def test_a_run_that_did_not_relax_says_so(short_settles):
     runs, _ = short_settles
     r, summary, _ = runs["goes-on"]
     assert r.returncode == 0, r.stderr[-2000:]
+    assert summary["status"] == "ok, increments not relaxed"
     relaxation = summary["relaxation"]
     assert relaxation["increments"] == 2 and relaxation["increments_above_tolerance"] == 2
     assert relaxation["above_tolerance"] == 3 and relaxation["worst_ratio"] > 1e-6

@@ -42,7 +42,8 @@ def test_the_interface_iterations_bring_the_fem_and_the_dem_together(strong):
     assert interface["iterations_per_increment"] == [len(mismatches)]
     assert interface["largest_force_mismatch"] == pytest.approx(mismatches[-1])
     assert (interface["warning"] is None) == record["converged"]
-    assert summary["status"] == ("completed" if record["converged"] else "completed, interface not converged")
+    assert summary["status"].startswith("completed")
+    assert ("interface not converged" in summary["status"]) == (not record["converged"])
     assert summary["model"]["coupling"].startswith("strong")
     assert scene.column[0] > 0 and scene.column[1] > 0     # the filler column's stiffness and force on the front plug
 

@@ -148,7 +148,7 @@ def run_all(out: Path, only: list[str] | None = None, time_limit: float = TIME_L
         say(f"[{k}/{len(plan)}] {label}: {', '.join(f'{n} = {v}' for n, v in settings.items()) or 'the base'}")
         result = finished(folder, text) or run_case(folder, text, time_limit)
         values = measures(folder, data)
-        completed = result["exit_code"] == 0 and values.get("status") == "completed"
+        completed = result["exit_code"] == 0 and str(values.get("status")).startswith("completed")
         row = {"label": label, "settings": settings, "run": str(folder), "completed": completed,
                "cause": None if completed else result["cause"], "elapsed_s": result["elapsed_s"], **values}
         row["grades"] = {key: grade(key, row.get(key)) for key in THRESHOLDS}
