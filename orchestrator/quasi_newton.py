@@ -1,6 +1,11 @@
-"""The interface quasi-Newton of a strongly coupled increment: IQN-ILS (Degroote, Bathe
-and Vierendeels 2009, as in preCICE), on a fixed point x = H(x) whose map is a chain of
-solvers (here: the DEM relaxed against the wall x, then the FEM under its forces).
+"""The interface accelerations of a strongly coupled increment, on a fixed point x = H(x)
+whose map is a chain of solvers (here: the DEM relaxed against the wall x, then the FEM
+under its forces): Aitken's dynamic relaxation and IQN-ILS (Degroote, Bathe and
+Vierendeels 2009), both as in preCICE.
+
+Aitken: x_k+1 = x_k + ω_k r_k, r = H(x) − x, with ω_k = −ω_k−1 (r_k−1 · Δr)/|Δr|²,
+Δr = r_k − r_k−1: the secant of the residual along the last step, exact for a map that
+contracts every mode by the same factor (a tangent uniformly too stiff or too soft).
 
 From the pairs (x_k, x̃_k = H(x_k)) of the iterations so far, the differences of the
 residuals r = x̃ − x and of the outputs x̃ build a least-squares Jacobian of the inverse
@@ -14,6 +19,27 @@ from typing import Callable
 import numpy as np
 
 FILTER = 1e-10      # a difference column whose Gram pivot falls below this share of its norm² is dropped
+
+
+OMEGA_LIMIT = 20.0  # Aitken: |ω| at most this (a secant across a contact change can blow up)
+
+
+class InterfaceAitken:
+    def __init__(self, dot: Callable[[np.ndarray, np.ndarray], float] = lambda a, b: float(a @ b)):
+        self.dot = dot
+        self.last = None                 # the previous iteration's residual
+        self.omega = 1.0
+
+    def next_input(self, x: np.ndarray, output: np.ndarray) -> np.ndarray:
+        """The input for the next iteration from this one's input ``x`` and ``output`` = H(x)."""
+        r = output - x
+        if self.last is not None:
+            dr = r - self.last
+            norm = self.dot(dr, dr)
+            if norm > 0:
+                self.omega = float(np.clip(-self.omega * self.dot(self.last, dr) / norm, -OMEGA_LIMIT, OMEGA_LIMIT))
+        self.last = r
+        return x + self.omega * r
 
 
 class InterfaceQuasiNewton:

@@ -67,7 +67,7 @@ COUPLING = {"staggered": "staggered, one pass per increment (no sub-iterations)"
                       "contact's spring in series with its ball's other contacts, compression only, anchored at "
                       "the wall the filler was relaxed against); FEM and DEM iterated within each increment to a "
                       "force mismatch of {c.force_tolerance:g} and a wall change of {c.displacement_tolerance:g} t, "
-                      "at most {c.max_iterations} FEM solves (summary interface)"}
+                      "at most {c.max_iterations} FEM solves, interface acceleration {c.acceleration} (summary interface)"}
 
 
 BULGE_WALLS = ("tube: the dolfinx tube's deformed inner wall (STL swapped every increment); "

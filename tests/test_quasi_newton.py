@@ -1,10 +1,10 @@
-"""The interface quasi-Newton (orchestrator.quasi_newton) on fixed points whose answer is
+"""The interface accelerations (orchestrator.quasi_newton) on fixed points whose answer is
 known. No solver is involved."""
 from __future__ import annotations
 
 import numpy as np
 
-from orchestrator.quasi_newton import InterfaceQuasiNewton
+from orchestrator.quasi_newton import InterfaceAitken, InterfaceQuasiNewton
 
 
 def test_iqn_ils_solves_a_linear_fixed_point_that_plain_iteration_diverges_on():
@@ -22,3 +22,20 @@ def test_iqn_ils_solves_a_linear_fixed_point_that_plain_iteration_diverges_on():
         x = iqn.next_input(x, a @ x + b)
     assert np.linalg.norm(a @ x + b - x) < 1e-9 * first
     np.testing.assert_allclose(x, exact, rtol=1e-8, atol=1e-10)
+
+
+def test_aitken_is_exact_on_a_uniform_contraction_and_beats_the_plain_iteration_on_two():
+    """x = a x + b: where every mode contracts by 0.85 (a tangent uniformly too stiff) the
+    third input is the answer; with modes at 0.9 and 0.6 ten Aitken steps leave less than
+    a thousandth of the plain iteration's residual."""
+    rng = np.random.default_rng(5)
+    b = rng.standard_normal(5)
+    for diag, steps, bound in (([0.85] * 5, 2, 1e-12), ([0.9, 0.9, 0.6, 0.6, 0.6], 10, None)):
+        q, _ = np.linalg.qr(rng.standard_normal((5, 5)))
+        a = q @ np.diag(diag) @ q.T
+        x, plain, aitken = np.zeros(5), np.zeros(5), InterfaceAitken()
+        for _ in range(steps):
+            x = aitken.next_input(x, a @ x + b)
+            plain = a @ plain + b
+        residual, reference = (np.linalg.norm(a @ v + b - v) for v in (x, plain))
+        assert residual < (bound * np.linalg.norm(b) if bound else 1e-3 * reference), (residual, reference)

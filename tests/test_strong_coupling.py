@@ -13,14 +13,14 @@ from tests.test_elbow import ROOT, STEP_MM, small_elbow
 pytestmark = [pytest.mark.slow]
 
 
-@pytest.fixture(scope="module", params=[False, True], ids=["last-solve", "quasi-newton"])
+@pytest.fixture(scope="module", params=["none", "aitken"], ids=["last-solve", "aitken"])
 def strong(tmp_path_factory, request):
     """The scene after one strongly coupled increment (at most 3 FEM solves), its summary;
-    the filler relaxed against the last FEM solve's wall, or IQN-ILS's."""
+    the filler relaxed against the last FEM solve's wall, or Aitken's relaxation of it."""
     from orchestrator.stage import Stage
 
     data = small_elbow()
-    data.update(symmetry="half", coupling={"scheme": "strong", "max_iterations": 3, "quasi_newton": request.param})
+    data.update(symmetry="half", coupling={"scheme": "strong", "max_iterations": 3, "acceleration": request.param})
     data["load"].update(stroke=f"{STEP_MM} mm", increments=1)
     stage = Stage(parse_case(data), ROOT / "cases" / "elbow.toml", tmp_path_factory.mktemp("strong"))
     stage.initialise()

@@ -205,8 +205,10 @@ class Coupling(Section):
     the interface converges."""
     scheme: Literal["staggered", "strong"] = "staggered"
     max_iterations: int = Field(8, ge=1, le=100, description="strong: FEM solves per increment at most")
-    quasi_newton: bool = Field(False, description="strong: the next wall from IQN-ILS over the increment's "
-                                                  "iterations (orchestrator.quasi_newton), else the last FEM solve's")
+    acceleration: Literal["none", "aitken", "iqn-ils"] = Field(
+        "none", description="strong: the wall the filler next relaxes against: the last FEM solve's (none), "
+                            "Aitken's relaxation of it, or IQN-ILS over the increment's iterations "
+                            "(orchestrator.quasi_newton)")
     displacement_tolerance: float = Field(1e-3, gt=0, le=1, description="strong: largest change of the wall's "
                                                                          "motion between iterations, fraction of the "
                                                                          "wall thickness")

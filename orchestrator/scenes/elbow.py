@@ -35,7 +35,7 @@ from orchestrator import summary
 from orchestrator.accelerator.network import network_from_contacts
 from orchestrator.accelerator.stiffness import condensed_stiffness, wall_stiffness
 from orchestrator.energy import Account, contact_energy, kinetic_energy
-from orchestrator.quasi_newton import InterfaceQuasiNewton
+from orchestrator.quasi_newton import InterfaceAitken, InterfaceQuasiNewton
 from orchestrator.scenes.coupled import Coupled
 from orchestrator.scenes.filler import FillerScene, SceneError
 
@@ -242,7 +242,8 @@ class ElbowScene(Coupled, FillerScene):
         c = self.case.coupling
         tolerance = c.displacement_tolerance * self.fem.thickness_mm
         rows, previous, solved = [], None, None
-        iqn = InterfaceQuasiNewton(self.fem.dot) if c.quasi_newton else None
+        kind = {"aitken": InterfaceAitken, "iqn-ils": InterfaceQuasiNewton}.get(c.acceleration)
+        accelerate = kind(self.fem.dot) if kind else None
         while True:
             wall = self.fem.wall()
             self.load_filler(state, anchored=None)
@@ -260,9 +261,9 @@ class ElbowScene(Coupled, FillerScene):
             again = self.advance_tube(stroke, time.perf_counter())
             for key in ("newton_iterations", "cutbacks", "time_s"):
                 fem[key] += again[key]
-            if iqn is not None:          # the filler next relaxes against the quasi-Newton's wall
+            if accelerate is not None:   # the filler next relaxes against the accelerated wall
                 solved = self.fem.snapshot()
-                self.fem.set_displacement(iqn.next_input(relaxed_on, self.fem.displacement()))
+                self.fem.set_displacement(accelerate.next_input(relaxed_on, self.fem.displacement()))
             self.follow_tube(wall, self.fem.wall())
             state = self.relax(f"{label}, interface iteration {len(rows) + 1}")
             previous = wall
