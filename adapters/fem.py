@@ -240,12 +240,19 @@ class Fem:
         owned = 3 * self.tube.solid.V.dofmap.index_map.size_local
         return self.comm.allreduce(float(a[:owned] @ b[:owned]), op=MPI.SUM)
 
-    def filler_work(self, before: np.ndarray) -> float:
+    def loads(self) -> np.ndarray:
+        """A copy of the nodal loads set for the next advance (N, FEM layout): the last
+        relaxed DEM state's forces, for :meth:`filler_work`."""
+        return self.tube.loads.copy()
+
+    def filler_work(self, before: np.ndarray, loads: np.ndarray) -> float:
         """Work (J) of the filler's nodal forces on the wall since the displacement
-        ``before``: the mean of the loads carried and those set for the next advance."""
+        ``before``, the trapezoid between two relaxed DEM states: the mean of the loads
+        ``loads`` set then (:meth:`loads`) and those set now. Not the loads the FEM
+        carried: in a strongly coupled increment its last solve carried the previous
+        iteration's."""
         tube = self.tube
-        return JOULE_PER_NMM * tube.nodal_work(0.5 * (tube.solid.point_forces + tube.loads),
-                                               tube.solid.u.x.array - before)
+        return JOULE_PER_NMM * tube.nodal_work(0.5 * (loads + tube.loads), tube.solid.u.x.array - before)
 
     # --- results -----------------------------------------------------------------------
 

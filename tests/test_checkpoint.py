@@ -261,7 +261,9 @@ def test_an_accelerator_failure_is_cut_back(short_case, tmp_path):
     with h5py.File(out / "history.h5") as f:
         assert [c.decode() for c in f["cutbacks/cause"][()]] == ["accelerator failed"]
         assert f["stroke"][-1] == pytest.approx(2 * STEP_MM * 1e-3)
-    assert json.loads((out / "summary.json").read_text())["status"] == "completed"
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["status"].startswith("completed")
+    assert ("increments not relaxed" in summary["status"]) == (summary["relaxation"]["increments_above_tolerance"] > 0)
 
 
 def test_the_disk_estimate_bounds_what_a_run_wrote(short_case):

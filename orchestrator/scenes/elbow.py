@@ -41,6 +41,7 @@ from orchestrator.scenes.filler import FillerScene, SceneError
 
 PRECOMPRESS_STEPS = 20
 PRELOAD_SOLVES = 8      # FEM solves at stroke 0 at most, until the tube carries the filler's forces
+PRELOAD_TOLERANCE = 0.03  # to this share (preload_tube: the first increment gains little below)
 ASYMMETRY = 0.5         # x wall thickness: a full model's wall further from its mirror image broke the symmetry
 
 
@@ -164,13 +165,14 @@ class ElbowScene(Coupled, FillerScene):
     def preload_tube(self) -> dict:
         """The pressed filler's forces on the tube before the punch moves: FEM solves at
         stroke 0, the balls carried with the wall and relaxed after each, until the loads
-        the tube carries match the relaxed filler's within coupling.force_tolerance (at
-        most PRELOAD_SOLVES, or until the mismatch grows). The state bending starts from,
-        so that the first increment's loads neither rise from nothing nor jump by the
-        filler's response to the tube's expansion (a short elbow-small: one solve left 18 %
-        and a first 0.5 mm increment's energy residual of -6.2 %, six solves 0.9 % and
-        -2.5 %). Its solves and last mismatch are in :attr:`precompression`."""
-        tolerance, last = self.case.coupling.force_tolerance, math.inf
+        the tube carries match the relaxed filler's within PRELOAD_TOLERANCE (at most
+        PRELOAD_SOLVES, or until the mismatch grows). The state bending starts from, so
+        that the first increment's loads neither rise from nothing nor jump by the
+        filler's response to the tube's expansion. A short elbow-small's mismatch and
+        first 0.5 mm increment's energy residual: one solve 18 % and -6.2 %, two 5.8 % and
+        -3.8 %, four 1.9 % and -2.6 %, six 0.9 % and -2.5 %. Its solves and last mismatch
+        are in :attr:`precompression`."""
+        tolerance, last = PRELOAD_TOLERANCE, math.inf
         for solves in range(1, PRELOAD_SOLVES + 1):
             before = self.fem.wall()
             self.advance_tube(None, time.perf_counter())
@@ -179,7 +181,7 @@ class ElbowScene(Coupled, FillerScene):
             self.load_filler(state)
             mismatch = self.fem.filler_mismatch()
             self.say(f"precompress: tube solve {solves}, its loads against the relaxed filler's {100 * mismatch:.3g} % "
-                     f"(coupling.force_tolerance {100 * tolerance:g} %)")
+                     f"(tolerance {100 * tolerance:g} %)")
             if mismatch <= tolerance or mismatch >= last:
                 break
             last = mismatch
@@ -200,7 +202,7 @@ class ElbowScene(Coupled, FillerScene):
         """Increment k to the punch stroke ``stroke`` (m), in the order of the module
         docstring; the relaxed state checked, the limits too."""
         self.inject_solver_faults(k)
-        before, u, start = self.fem.wall(), self.fem.displacement(), self.fem.stroke
+        before, u, loads, start = self.fem.wall(), self.fem.displacement(), self.fem.loads(), self.fem.stroke
         snapshot = self.fem.snapshot() if self.strong else None
         label = f"increment {k} (stroke {stroke * 1e3:.4g} mm)"
         fem = self.advance_tube(stroke, time.perf_counter())
@@ -209,7 +211,7 @@ class ElbowScene(Coupled, FillerScene):
         if self.strong:
             state = self.converge_interface(label, stroke, snapshot, state, fem)
         fem["forces"] = self.load_filler(state)
-        self.account.step(start, stroke, self.punch_push(self.walls), self.case.mirror * self.fem.filler_work(u))
+        self.account.step(start, stroke, self.punch_push(self.walls), self.case.mirror * self.fem.filler_work(u, loads))
         self.record_tube(k, fem)
         row = self.record(k, stroke, state, fem)
         self.check_limits(row)
