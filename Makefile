@@ -121,7 +121,7 @@ mpi-small: setup
 bench-accel: setup
 	$(PYTHON) -m orchestrator bench-accel $(BENCH_ARGS)
 
-# The short elbow at the edges of the process window, 15 cases one after another (about 1 h; not a CI test).
+# The short elbow at the edges of the process window, 16 cases one after another (about 1 h; not a CI test).
 extremes: setup
 	$(PYTHON) -m orchestrator extremes --out runs/extremes
 

@@ -3,8 +3,9 @@
 The base is cases/elbow-small.toml (the default elbow on a 40 mm blank, half model)
 pushed 8 mm in 4 increments. Around it, one setting at a time: t/D 0.005 and 0.02,
 R/D 1.0 and 3.0, ball–ball and ball–wall friction 0 and 0.3, ball diameter / bore
-0.05 and 0.12 (the base's is 0.068), kn (with kt = kn) ÷ 10 and × 100, the punch
-increment × 4 (8 mm); the corner t/D 0.005 with R/D 1.0; kn × 100 with the base's fixed time
+0.05 and 0.12 (the base's is 0.068), kn (with kt = kn) ÷ 10 and × 100, the latter
+also strongly coupled (coupling.scheme = "strong"), the punch increment × 4 (8 mm); the
+corner t/D 0.005 with R/D 1.0; kn × 100 with the base's fixed time
 step, which the case check refuses (time step above critical); last, the slowest,
 diameter / bore 0.03. Each case is an ordinary
 ``orchestrator run`` in DIR/<label>/ with a time limit; a case already finished there
@@ -68,6 +69,7 @@ def cases(base: dict) -> list[tuple[str, dict]]:
             ("d/bore=0.12", {"particles.diameter": _diameter(0.12, bore)}),
             (f"kn={_short(kn / 10)}", _stiffness(kn / 10)),
             (f"kn={_short(kn * 100)}", _stiffness(kn * 100)),
+            (f"kn={_short(kn * 100)},strong", {**_stiffness(kn * 100), "coupling.scheme": "strong"}),
             ("increment=8mm", {"load.increments": 1}),
             ("t/D=0.005,R/D=1.0", {"tube.wall_thickness": "0.15 mm", "tube.bend_radius": "30 mm"}),
             (f"kn={_short(kn * 100)},fixed-timestep", {**_stiffness(kn * 100), "dem.timestep": f"{timestep:.6g} s"}),
