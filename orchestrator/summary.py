@@ -29,7 +29,8 @@ def dem_model(case, contact) -> dict:
     """The DEM's physics: the case and its :class:`orchestrator.contact.ContactModel`."""
     frictional = contact.frictional
     return {
-        "dem": "LIGGGHTS, linear spring-dashpot (hooke/stiffness), normal force never attractive",
+        "dem": "LIGGGHTS, linear spring-dashpot (hooke/stiffness), normal force never attractive, "
+               "no tangential dashpot",
         "kn_N_per_m": contact.kn, "kt_N_per_m": contact.kt if frictional else None,
         "stiffness": contact.stiffness,
         "tangential_springs": "history, Coulomb limit" if frictional else "none (frictionless)",
