@@ -24,6 +24,7 @@ from orchestrator.case import Case
 from orchestrator.output import write_json
 from orchestrator.progress import Progress
 from orchestrator.scenes.filler import Divergence, FillerScene, SceneError
+from orchestrator.summary import shortfalls
 
 
 def scene_class(name: str) -> type[FillerScene]:
@@ -174,6 +175,8 @@ class Stage:
                "cutbacks": {"count": len(p.cutbacks), "causes": sorted({c["cause"] for c in p.cutbacks}),
                             "max_in_a_row": self.case.load.max_cutbacks}}
         out.update(self.scene.summary(status))
+        if status == "ok":       # the scene's word for it ("completed"), qualified by what the run fell short of
+            out["status"] = ", ".join([out["status"], *shortfalls(out)])
         return out
 
     def finalise(self) -> dict:

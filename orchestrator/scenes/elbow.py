@@ -499,5 +499,5 @@ class ElbowScene(Coupled, FillerScene):
                        energy_balance={k[7:]: row[k] for k in row if k.startswith("energy_")})
         acc = out.get("accelerator_stages") or {}
         out["accel_time_s"] = acc.get("solve_time_s", 0.0)
-        out["status"] = status if status != "ok" else ", ".join(["completed", *summary.shortfalls(out)])
+        out["status"] = "completed" if status == "ok" else status
         return out

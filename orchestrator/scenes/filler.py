@@ -356,11 +356,10 @@ class FillerScene:
         """Plots and files of the finished run (rank 0 only where a subclass says)."""
 
     def summary(self, status: str) -> dict:
-        """The scene's part of summary.json for a run ending (or going on) with ``status``:
-        "ok" qualified by what it fell short of (:func:`orchestrator.summary.shortfalls`)."""
+        """The scene's part of summary.json for a run ending (or going on) with ``status``."""
         dem = self.dem
         pairs, walls = dem.contact_counts() if dem is not None else (0, 0)
-        out = {
+        return {
             "accelerator": self.case.accelerator.mode,
             "particles": dem.lmp.natoms if dem is not None else 0,
             "contacts": {"pair": pairs, "wall": walls, "total": pairs + walls},
@@ -375,5 +374,3 @@ class FillerScene:
             "relaxation": summary.relaxation(self.relaxations, self.tolerance),
             "results": self.results() if self.last_row is not None else {},
         }
-        out["status"] = status if status != "ok" else ", ".join(["ok", *summary.shortfalls(out)])
-        return out
