@@ -176,16 +176,30 @@ class Fem:
         return force
 
     def set_filler_tangent(self, walls: WallContacts, mesh_index: int, stiffness: np.ndarray, anchored: bool,
-                           front: tuple[float, float] = (0.0, 0.0)):
+                           front: tuple[float, float] = (0.0, 0.0), network=None):
         """The filler's stiffness on the wall for the next :meth:`advance` (a strongly
         coupled increment): the contacts on wall ``mesh_index`` with their stiffnesses
         ``stiffness`` (len(walls),) N/m, and on the front face the filler column's
         stiffness (N/m) and force (N) along the tube, ``front``; compression only,
-        ``anchored`` at the present wall (fem.tube.Tube.set_filler_tangent)."""
+        ``anchored`` at the present wall (fem.tube.Tube.set_filler_tangent). ``network``:
+        (normal (len(walls), 3), condensed), the contacts' unit normals and the filler's
+        stiffness condensed on their motions along them (r (len(walls),) m → N), for the
+        whole network's stiffness (fem.tube.FillerNetwork) in place of the local one."""
         on = walls.mesh == mesh_index
+        coupled = None
+        if network is not None:
+            normal, condensed = network
+            wall = self.tube.wall
+            tri, bary, _ = wall_loads(walls, mesh_index, wall.points(self.tube.solid.u), wall.triangles)
+            whole = np.zeros(len(walls))
+
+            def on_wall(r_mm: np.ndarray) -> np.ndarray:
+                whole[on] = r_mm * MM
+                return condensed(whole)[on]
+            coupled = (bary, normal[on], on_wall)
         self.tube.set_filler_tangent(walls.triangle[on], stiffness[on] * MM,
                                      np.linalg.norm(walls.force_normal[on], axis=1), anchored,
-                                     front=(front[0] * MM, front[1]))
+                                     front=(front[0] * MM, front[1]), network=coupled)
 
     def snapshot(self) -> dict[str, np.ndarray]:
         """The tube's state now, for :meth:`restore` (on every rank)."""

@@ -35,6 +35,9 @@ from fem.material import FINITE, State, Steel, stored_energy, tangent, update
 QUADRATURE_DEGREE = 4       # 3 × 3 × 3 Gauss points per hex: full integration of Q2
 # Named integrations of the element (Solid's quadrature_degree, volumetric_degree): "full", all of
 # the stress at 3 × 3 × 3 points; "selective", its pressure part at 2 × 2 × 2 (see Solid).
+GMRES_RTOL = 1e-7           # of the preconditioned residual: an inexact Newton step (MUMPS alone is exact to ~1e-9 here)
+GMRES_RESTART = 100
+GMRES_MAX_ITERATIONS = 400
 ELEMENTS = {"full": (QUADRATURE_DEGREE, None), "selective": (QUADRATURE_DEGREE, 2)}
 
 
@@ -53,6 +56,7 @@ class NewtonReport:
     residual: float               # N, final ‖R‖ on the free dofs
     reference: float              # N, the scale the relative tolerance applies to
     halvings: int = 0             # line-search step halvings over the increment
+    linear_iterations: int = 0    # GMRES iterations over the increment (with operators, Solid.add_operator)
     time_s: float = 0.0
     history: list[float] = field(default_factory=list)
 
@@ -91,6 +95,7 @@ class Solid:
         self.ds = ufl.Measure("ds", domain=mesh, subdomain_data=facets)   # facets may be None
         self.v, self.w = ufl.TestFunction(self.V), ufl.TrialFunction(self.V)
         self.extra_residual = []       # UFL terms in (u, v), e.g. pressure or die contact
+        self.operators: list = []      # linear terms outside UFL (add_operator)
         self.bcs: list = []
         self.point_forces = np.zeros_like(self.u.x.array)   # nodal external forces (N), Function layout
         self.unknown = None            # a scalar unknown solved with u (value, set, residual, coupling, stiffness)
@@ -98,6 +103,7 @@ class Solid:
         self._forms = None
         self._solver = None
         self._matrix = None
+        self._preconditioner = None    # with operators: the assembled tangent and theirs (add_operator)
         self._resultants = {}          # compiled forms of resultant(), by term
 
     # --- forms ---------------------------------------------------------------------
@@ -123,6 +129,19 @@ class Solid:
         self.extra_residual.append(term)
         self._forms = None
 
+    def add_operator(self, op):
+        """Add a term outside UFL to the residual: ``op.residual(u)`` and its tangent
+        ``op.tangent(x)`` map a Function-layout array (ghosts up to date) to nodal forces
+        (N, ghost entries partial), e.g. a non-local stiffness; inactive while ``op.active``
+        is false. With one active, the Newton correction is GMRES on the whole tangent,
+        preconditioned by MUMPS' LU of the assembled one to which ``op.precondition(P,
+        free)`` adds a sparse approximation of the operator (MatSetValuesLocal, ADD) on
+        the dofs ``free`` of Dirichlet conditions (local, ghosts too)."""
+        self.operators.append(op)
+
+    def _active_operators(self) -> list:
+        return [op for op in self.operators if op.active]
+
     def _compile(self):
         grad_v, grad_w = ufl.grad(self.v), ufl.grad(self.w)
         flat = lambda g: ufl.as_vector([g[i, j] for i in range(3) for j in range(3)])  # noqa: E731
@@ -139,11 +158,14 @@ class Solid:
         if self._matrix is not None:
             self._matrix.destroy()
         self._matrix = fpetsc.create_matrix(self._forms[1])   # reassembled in place: MUMPS keeps its analysis
+        if self._preconditioner is not None:
+            self._preconditioner.destroy()
+            self._preconditioner = None
         n = self.V.dofmap.index_map.size_local * self.V.dofmap.index_map_bs
-        self._free = np.ones(n, dtype=bool)
+        self._free_local = np.ones(len(self.u.x.array), dtype=bool)    # ghosts too
         for bc in self.bcs:
-            dofs = bc.dof_indices()[0]
-            self._free[dofs[dofs < n]] = False
+            self._free_local[bc.dof_indices()[0]] = False
+        self._free = self._free_local[:n]
 
     @property
     def dx_volumetric(self):
@@ -193,6 +215,8 @@ class Solid:
         b = fpetsc.assemble_vector(residual)
         with b.localForm() as local:
             local.array[:] -= self.point_forces
+            for op in self._active_operators():
+                local.array[:] += op.residual(self.u.x.array)
         fpetsc.apply_lifting(b, [jacobian], [self.bcs], x0=[self.u.vector], scale=-1.0)
         b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
         fem.set_bc(b, self.bcs, self.u.vector, -1.0)
@@ -228,11 +252,28 @@ class Solid:
     def _linear_solver(self, A: PETSc.Mat) -> PETSc.KSP:
         if self._solver is None:
             ksp = PETSc.KSP().create(self.comm)
-            ksp.setType("preonly")
             ksp.getPC().setType("lu")
             ksp.getPC().setFactorSolverType("mumps")
             self._solver = ksp
-        self._solver.setOperators(A)
+        ops = self._active_operators()
+        if not ops:
+            self._solver.setType("preonly")
+            self._solver.setOperators(A)
+            return self._solver
+        self._solver.setType("gmres")
+        self._solver.setGMRESRestart(GMRES_RESTART)
+        self._solver.setTolerances(rtol=GMRES_RTOL, atol=0.0, max_it=GMRES_MAX_ITERATIONS)
+        whole = PETSc.Mat().createPython(A.getSizes(), context=_WithOperators(self, A, ops), comm=self.comm)
+        whole.setUp()
+        if self._preconditioner is None:
+            self._preconditioner = A.duplicate()
+        P = self._preconditioner
+        A.copy(P, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
+        for op in ops:
+            op.precondition(P, self._free_local)
+        P.assemble()
+        self._solver.setOperators(whole, P)
+        whole.destroy()
         return self._solver
 
     def newton(self, rtol: float = 1e-9, atol: float = 1e-8, max_iterations: int = 25,
@@ -262,6 +303,7 @@ class Solid:
             A.assemble()
             ksp = self._linear_solver(A)
             ds = self._solve(ksp, b, dx)
+            report.linear_iterations += ksp.getIterationNumber() if ksp.getType() == "gmres" else 0
             if ksp.getConvergedReason() < 0 or not np.all(np.isfinite(dx.array_r)) or not np.all(np.isfinite(ds)):
                 # A failed factorisation is not reused. Destroyed, not only dropped: a
                 # dropped KSP kept its MUMPS factors (130 MB each on the push-bend blank).
@@ -390,3 +432,26 @@ class Solid:
     def equivalent_plastic_strain(self) -> np.ndarray:
         """ε̄p per quadrature point, shape (cells, nq)."""
         return self.state.eps_p.reshape(len(self.cells), self.nq)
+
+
+class _WithOperators:
+    """The Newton tangent A + Σ op.tangent as a PETSc shell matrix (its mult), the
+    Dirichlet dofs left to A."""
+
+    def __init__(self, solid: Solid, A: PETSc.Mat, ops: list):
+        self.solid, self.A, self.ops = solid, A, ops
+        self.work, self.out = solid.u.vector.duplicate(), solid.u.vector.duplicate()
+
+    def mult(self, mat, x: PETSc.Vec, y: PETSc.Vec):
+        self.A.mult(x, y)
+        free = self.solid._free
+        self.work.array[:] = np.where(free, x.array_r, 0.0)
+        self.work.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
+        with self.work.localForm() as w, self.out.localForm() as o:
+            o.array[:] = sum(op.tangent(w.array_r) for op in self.ops)
+        self.out.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        self.out.array[~free] = 0.0
+        y.axpy(1.0, self.out)
+
+    def __del__(self):
+        _destroy(self.work, self.out)

@@ -17,6 +17,7 @@ import numpy as np
 import ufl
 from dolfinx import fem, io, la
 from mpi4py import MPI
+from petsc4py import PETSc
 from scipy.spatial import cKDTree
 
 from fem.die import QUADRATURE_DEGREE, Die, DieContact
@@ -48,6 +49,46 @@ class TubeSetup:
     def __post_init__(self):
         if self.element not in ELEMENTS:
             raise ValueError(f"element = {self.element!r}: must be one of {', '.join(ELEMENTS)}")
+
+
+class FillerNetwork:
+    """The filler's whole wall stiffness from its contact network, as a
+    non-local term of the Newton residual (fem.solid.Solid.add_operator): with r = B (u −
+    û) the wall's motion (mm) along each contact's normal from its prediction û, the
+    forces on the tube −Bᵀ S r, S the filler network condensed on its wall contacts
+    (``condensed``: r (k,) mm → (k,) N, the whole list on every rank). B:
+    :meth:`fem.wall.InnerWall.normal_rows`, each rank's rows summed over the ranks. The
+    GMRES of the Newton step is preconditioned with the contacts' local springs
+    ``springs`` (k,) N/mm at their points."""
+
+    def __init__(self, comm: MPI.Comm, anchor: fem.Function):
+        self.comm, self.anchor = comm, anchor
+        self.rows = self.condensed = self.springs = None
+
+    @property
+    def active(self) -> bool:
+        return self.condensed is not None
+
+    def set(self, rows, condensed, springs: np.ndarray):
+        self.rows, self.condensed, self.springs = rows, condensed, springs
+
+    def tangent(self, x: np.ndarray) -> np.ndarray:
+        r = self.rows @ x
+        self.comm.Allreduce(MPI.IN_PLACE, r, op=MPI.SUM)
+        return self.rows.T @ self.condensed(r)
+
+    def precondition(self, P: PETSc.Mat, free: np.ndarray):
+        """Bᵀ k B into P on the dofs ``free``: each contact's local spring k (N/mm) at its
+        point."""
+        rows = self.rows
+        for c in np.flatnonzero(np.diff(rows.indptr)):
+            span = slice(rows.indptr[c], rows.indptr[c + 1])
+            dofs = rows.indices[span]
+            b = np.where(free[dofs], rows.data[span], 0.0)
+            P.setValuesLocal(dofs, dofs, self.springs[c] * np.outer(b, b), addv=PETSc.InsertMode.ADD_VALUES)
+
+    def residual(self, u: np.ndarray) -> np.ndarray:
+        return self.tangent(u - self.anchor.x.array)
 
 
 @dataclass
@@ -97,6 +138,8 @@ class Tube:
             self._front_stiffness, self._front_cap = fem.Constant(self.mesh, 0.0), fem.Constant(self.mesh, 0.0)
             self.ds_front = self.solid.ds(FRONT, metadata={"quadrature_degree": QUADRATURE_DEGREE})
             self._front_area = self.mesh.comm.allreduce(fem.assemble_scalar(fem.form(1.0 * self.ds_front)), op=MPI.SUM)
+            self._network = FillerNetwork(self.mesh.comm, self._predicted)
+            self.solid.add_operator(self._network)
             term = self._foundation(self._stiffness, self._cap) + \
                 self._foundation(self._front_stiffness, self._front_cap, self.ds_front, away=1.0)
         elif setup.foundation > 0:
@@ -181,7 +224,7 @@ class Tube:
         return ufl.dot(pressure * n, s.v) * (self.ds_inner if ds is None else ds)
 
     def set_filler_tangent(self, triangle: np.ndarray, stiffness: np.ndarray, force: np.ndarray, anchored: bool,
-                           front: tuple[float, float] = (0.0, 0.0)):
+                           front: tuple[float, float] = (0.0, 0.0), network=None):
         """The foundation of ``setup.filler_tangent`` from the filler's wall contacts on the
         whole wall's triangles ``triangle`` (k,): their stiffnesses (k,) N/mm and normal
         forces (k,) N, per mm² of their facets (the stiffness k and the cap); on the front
@@ -190,14 +233,24 @@ class Tube:
         filler was relaxed against; the next ``advance`` ramps the anchor there from where
         it starts), else at the extrapolated motion (see ``_foundation``) and without the
         front face's term: the extrapolation moves the front end along the entry axis
-        while it follows the bend, and the column's stiffness would hold it to that."""
+        while it follows the bend, and the column's stiffness would hold it to that.
+        ``network``: (barycentric (k, 3), normal (k, 3), condensed) of :class:`FillerNetwork`,
+        the contacts' points and unit normals and the filler's condensed stiffness on
+        them: the whole network's stiffness in place of the local springs, which then
+        only precondition its Newton steps (None: the local springs, compression only).
+        The network's is linear: where the wall leaves the filler, it pulls."""
         cells = len(self._stiffness.x.array)
-        for f, values in ((self._stiffness, stiffness), (self._cap, force)):
+        for f, values in ((self._stiffness, stiffness if network is None else 0 * stiffness), (self._cap, force)):
             f.x.array[:] = self.wall.per_area(triangle, values, cells)
             f.x.scatter_forward()
         self._front_stiffness.value, self._front_cap.value = (v / self._front_area if anchored else 0.0
                                                               for v in front)
         self._anchor = self.solid.u.x.array.copy() if anchored else None
+        if network is None:
+            self._network.set(None, None, None)
+        else:
+            barycentric, normal, condensed = network
+            self._network.set(self.wall.normal_rows(triangle, barycentric, normal), condensed, stiffness)
 
     def filler_forces(self) -> np.ndarray:
         """The nodal filler forces the tube carries now (N, the loads' layout): the dead
@@ -215,7 +268,10 @@ class Tube:
     def _foundation_forces(self) -> np.ndarray:
         """The foundation's nodal forces on the tube now (N, Function layout, ghost entries
         partial, as the loads), at the present displacement and prediction."""
-        return -fem.assemble_vector(self._foundation_form).array
+        forces = -fem.assemble_vector(self._foundation_form).array
+        if self.setup.filler_tangent and self._network.active:
+            forces -= self._network.residual(self.solid.u.x.array)
+        return forces
 
     def foundation_force(self) -> np.ndarray:
         """Resultant (3,) N of the foundation on the wall at the last converged state (the

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import basix
 import numpy as np
+import scipy.sparse as sp
 from dolfinx import geometry
 from mpi4py import MPI
 
@@ -67,19 +68,26 @@ def _scatter(V, cells: np.ndarray, points: np.ndarray, forces: np.ndarray) -> np
     """Nodal force array of forces (k, 3) at reference points (k, 3), each in its local cell."""
     index_map = V.dofmap.index_map
     f = np.zeros((index_map.size_local + index_map.num_ghosts, 3))
+    basis, cell_dofs = _basis(V, cells, points)
+    np.add.at(f, cell_dofs.ravel(), (basis[:, :, None] * np.asarray(forces)[:, None, :]).reshape(-1, 3))
+    return f.ravel()
+
+
+def _basis(V, cells: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The P2 basis N_i (k, dofs per cell) at reference points (k, 3), each in its local
+    cell ``cells`` (k,), and those cells' block dofs (k, dofs per cell)."""
+    per_cell = V.dofmap.dof_layout.num_dofs
     if len(cells) == 0:  # basix aborts the process when tabulating at no points
-        return f.ravel()
+        return np.zeros((0, per_cell)), np.zeros((0, per_cell), dtype=np.int32)
     geo = V.mesh.geometry
     order = np.argsort(cells, kind="stable")
-    cells, points, forces = cells[order], points[order], forces[order]
-    _, starts = np.unique(cells, return_index=True)
+    _, starts = np.unique(cells[order], return_index=True)
     ref = np.empty_like(points)
     for a, b in zip(starts, np.r_[starts[1:], len(cells)]):
-        ref[a:b] = geo.cmap.pull_back(points[a:b], geo.x[geo.dofmap.links(cells[a])])
-    basis = V.element.basix_element.tabulate(0, ref)[0, :, :, 0]  # (k, dofs per cell)
-    cell_dofs = V.dofmap.list.array.reshape(-1, basis.shape[1])[cells]
-    np.add.at(f, cell_dofs.ravel(), (basis[:, :, None] * forces[:, None, :]).reshape(-1, 3))
-    return f.ravel()
+        rows = order[a:b]
+        ref[rows] = geo.cmap.pull_back(points[rows], geo.x[geo.dofmap.links(cells[rows[0]])])
+    basis = V.element.basix_element.tabulate(0, ref)[0, :, :, 0]
+    return basis, V.dofmap.list.array.reshape(-1, per_cell)[cells]
 
 
 def plug_loads(points: np.ndarray, centre: np.ndarray, force: np.ndarray, moment: np.ndarray) -> np.ndarray:
@@ -227,12 +235,33 @@ class InnerWall:
         reference triangle, loaded with the P2 basis of the triangle's cell, so Σ F and
         Σ X × F are conserved. Every rank is given all forces and loads those on its own
         triangles (ghost contributions included, see the module docstring)."""
+        mine, cells, X = self._points_on(triangle, barycentric)
+        return _scatter(self.V, cells, X, np.asarray(forces, dtype=float).reshape(-1, 3)[mine])
+
+    def normal_rows(self, triangle: np.ndarray, barycentric: np.ndarray, normal: np.ndarray) -> sp.csr_matrix:
+        """The operator (k × local dofs) from a displacement array (the Function layout,
+        ghosts up to date) to its component along ``normal`` (k, 3) at the points of
+        :meth:`to_nodes`: row c is N_i(X_c) n_c over the P2 nodes of its cell, its
+        transpose :meth:`to_nodes` of the forces n_c. Each rank holds the rows of its own
+        triangles (the others empty): their sum over the ranks is the whole operator."""
+        mine, cells, X = self._points_on(triangle, barycentric)
+        basis, cell_dofs = _basis(self.V, cells, X)
+        index_map = self.V.dofmap.index_map
+        rows = np.flatnonzero(mine)
+        n = np.asarray(normal, dtype=float).reshape(-1, 3)[mine]
+        values = basis[:, :, None] * n[:, None, :]
+        columns = 3 * cell_dofs[:, :, None] + np.arange(3)
+        shape = (len(mine), 3 * (index_map.size_local + index_map.num_ghosts))
+        return sp.csr_matrix((values.ravel(), (np.repeat(rows, values[0].size), columns.ravel())), shape=shape)
+
+    def _points_on(self, triangle: np.ndarray, barycentric: np.ndarray):
+        """Of points on the whole wall's triangles at barycentric weights: those on this
+        rank's triangles (mask (k,)), their local cells and reference positions (mm)."""
         triangle = np.asarray(triangle, dtype=int)
         mine = self._rank_of[triangle] == self.V.mesh.comm.rank
         t = self._local_of[triangle[mine]]
         w = np.asarray(barycentric, dtype=float).reshape(-1, 3)[mine]
-        X = np.einsum("kj,kjd->kd", w, self._X_local[self._local_triangles[t]])
-        return _scatter(self.V, self.cells[t], X, np.asarray(forces, dtype=float).reshape(-1, 3)[mine])
+        return mine, self.cells[t], np.einsum("kj,kjd->kd", w, self._X_local[self._local_triangles[t]])
 
 
 def _facet_grid(layout, facet: int) -> np.ndarray:

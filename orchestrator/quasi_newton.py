@@ -22,6 +22,7 @@ FILTER = 1e-10      # a difference column whose Gram pivot falls below this shar
 
 
 OMEGA_LIMIT = 20.0  # Aitken: |ω| at most this (a secant across a contact change can blow up)
+RESTART_GROWTH = 2.0  # Aitken: a residual this many times the last one's restarts it (the short elbow: 2.4 → 43 %)
 
 
 class InterfaceAitken:
@@ -31,9 +32,13 @@ class InterfaceAitken:
         self.omega = 1.0
 
     def next_input(self, x: np.ndarray, output: np.ndarray) -> np.ndarray:
-        """The input for the next iteration from this one's input ``x`` and ``output`` = H(x)."""
+        """The input for the next iteration from this one's input ``x`` and ``output`` = H(x);
+        where the residual grew more than RESTART_GROWTH times (the secant overshot, e.g.
+        across a change of the filler's contacts), the plain step, ω back to 1."""
         r = output - x
-        if self.last is not None:
+        if self.last is not None and self.dot(r, r) > RESTART_GROWTH ** 2 * self.dot(self.last, self.last):
+            self.omega = 1.0
+        elif self.last is not None:
             dr = r - self.last
             norm = self.dot(dr, dr)
             if norm > 0:

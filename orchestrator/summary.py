@@ -60,13 +60,16 @@ def accelerator_stages(stages: list[dict], settings: dict, mode: str, write_hist
 def coupled_model(case, dem: dict, tube: dict, material: str) -> dict:
     """The DEM's physics ``dem`` with the tube model's ``tube`` (adapters.fem.Fem.modelled)."""
     return {**dem, **tube, "plasticity": "none" if case.fem.yield_stress is None else material,
-            "coupling": COUPLING[case.coupling.scheme].format(c=case.coupling)}
+            "coupling": COUPLING[case.coupling.scheme].format(c=case.coupling, tangent=TANGENT[case.coupling.tangent])}
 
 
+TANGENT = {"local": "each wall contact's spring in series with its ball's other contacts, compression only",
+           "network": "the network condensed on the wall's contacts, a frictional filler's sticking "
+                      "tangential springs and spins in the balls' block, linear"}
 COUPLING = {"staggered": "staggered, one pass per increment (no sub-iterations)",
-            "strong": "strong: the FEM carries the filler's wall stiffness from its contact network (each wall "
-                      "contact's spring in series with its ball's other contacts, compression only, anchored at "
-                      "the wall the filler was relaxed against); FEM and DEM iterated within each increment to a "
+            "strong": "strong: the FEM carries the filler's wall stiffness from its contact network "
+                      "({tangent}, anchored at the wall the filler was relaxed against) and the filler column's "
+                      "secant stiffness on the front plug; FEM and DEM iterated within each increment to a "
                       "force mismatch of {c.force_tolerance:g} and a wall change of {c.displacement_tolerance:g} t, "
                       "at most {c.max_iterations} FEM solves, interface acceleration {c.acceleration} (summary interface)"}
 

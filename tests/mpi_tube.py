@@ -96,6 +96,33 @@ def restart_difference(saved: dict, comm: MPI.Comm, original: Tube) -> dict:
             "state": float(np.abs(plastic - plastic0).max()), "forming_force": abs(f - f0) / abs(f0)}
 
 
+def network_difference(comm: MPI.Comm) -> dict:
+    """A linear elastic half tube under a pressure of 1 MPa as one force per wall
+    triangle, the filler's stiffness a network term (fem.tube.FillerNetwork: springs of
+    50 N/mm³ × area at the triangles' centres, the uniform mode softened to 0.2), on
+    ``comm`` and on one rank: the largest difference of the deformed wall (relative to
+    its largest motion) and the GMRES iterations."""
+    out = {}
+    for name, c in (("serial", MPI.COMM_SELF), ("ranks", comm)):
+        tube = Tube(TubeSetup(Blank(RADIUS, 0.3, 30.0, around=16, along=6, half=True),
+                              Steel(young=2e5, poisson=0.3), "linear_elastic", filler_tangent=True), c)
+        corners = tube.wall.points()[tube.wall.triangles]
+        area = 0.5 * np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1)
+        centres = corners.mean(axis=1)
+        radial = centres * [0, 1, 1] / np.linalg.norm(centres[:, 1:], axis=1, keepdims=True)
+        third = np.full((len(area), 3), 1 / 3)
+        tube.set_wall_forces(np.arange(len(area)), third, area[:, None] * radial)
+        k = 50.0 * area
+        tube.set_filler_tangent(np.arange(len(area)), k, area, anchored=True,
+                                network=(third, radial, lambda r: k * r - 0.8 * k * (k @ r) / k.sum()))
+        inc = tube.advance(0.0)
+        out[name] = (inc.converged, sum(r.linear_iterations for r in inc.reports),
+                     tube.wall.points(tube.solid.u) - tube.wall.points())
+    motion = np.abs(out["serial"][2]).max()
+    return {"converged": [out["serial"][0], out["ranks"][0]], "gmres": [out["serial"][1], out["ranks"][1]],
+            "wall_difference": float(np.abs(out["ranks"][2] - out["serial"][2]).max() / motion)}
+
+
 def main():
     world = MPI.COMM_WORLD
     serial, par = Tube(setup(), MPI.COMM_SELF), Tube(setup(), world)
@@ -143,6 +170,7 @@ def main():
     out["thickness_difference"] = float(np.nanmax(np.abs(t - ts)))
     out["restart_from_two_ranks"] = restart_difference(world.bcast(par.checkpoint(), root=0), MPI.COMM_SELF, par)
     out["restart_on_two_ranks"] = restart_difference(serial.checkpoint(), world, serial)
+    out["network"] = network_difference(world)
     same = world.allgather(par.wall.points(par.solid.u).tobytes())
     out["wall_view_same_on_every_rank"] = all(s == same[0] for s in same)
     if world.rank == 0:

@@ -334,3 +334,18 @@ def test_a_ball_between_two_walls_rolls_with_a_sliding_wall():
     assert abs(condensed_stiffness(net, slide)) < 1e-6 * KN
     push = np.array([[-1.0, 0, 0], [0, 0, 0]])
     assert condensed_stiffness(net, push, rotations=True) == pytest.approx(KN / 2, rel=1e-3)
+
+
+def test_the_wall_condensation_of_a_chain_is_its_springs_in_series():
+    """wall | 0 | 1 | 2 | wall, each wall moved towards its ball: four springs in series,
+    so S = kn/4 [[1, 1], [1, 1]] on the two wall contacts (the squeeze is r1 + r2), to
+    the regularisation of the floppy transverse modes; with the tangential springs and
+    spins in the balls' block the same (the motion is normal)."""
+    from orchestrator.accelerator.stiffness import WallCondensation
+
+    net, _ = chain(0.0)
+    walls = np.flatnonzero(net.is_wall)
+    for rotations in (False, True):
+        condensation = WallCondensation(net, walls, rotations=rotations)
+        S = np.column_stack([condensation(e) for e in np.eye(2)])
+        np.testing.assert_allclose(S, KN / 4 * np.ones((2, 2)), rtol=1e-6)

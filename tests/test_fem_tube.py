@@ -168,3 +168,36 @@ def test_the_filler_tangent_is_a_compression_only_foundation(relief):
     carried = np.sum((tube.filler_forces() - tube.solid.point_forces).reshape(-1, 3) * outward)
     assert -carried == pytest.approx(relief, rel=0.02)
     assert 0.5 * relief / (P * area.sum()) < mismatch < k * expansion.max() / P
+
+
+@pytest.mark.parametrize("uniform", [1.0, 0.2])
+def test_the_filler_network_is_a_foundation_of_point_springs(uniform):
+    """The same half tube with the filler's stiffness as a network term (FillerNetwork):
+    a spring k·area at each triangle's centre, the uniform wall mode's stiffness
+    multiplied by ``uniform`` (S = D − (1 − uniform) D 1 1ᵀ D / 1ᵀD1, a dense matrix in
+    the contacts' motions). At mid-length w = w0 / (1 + uniform k w0 / P), as the
+    smeared foundation, within 3 % (the tube's ends are held, so its expansion is not
+    purely the uniform mode). The Newton converges with at most two GMRES iterations per
+    step (the local springs precondition it exactly, the softening is rank one), and
+    the network's nodal forces add up to the contacts' (Σ N_i = 1)."""
+    blank = Blank(15.0, 0.3, 30.0, around=16, along=6, half=True)
+    tube, area = _filled_tube(blank, filler_tangent=True)
+    free, _ = _filled_tube(blank, filler_tangent=False)
+    assert free.advance(0.0).converged
+    w0 = _mid_expansion(free)
+    k = 50.0 * area
+    centres = tube.wall.points()[tube.wall.triangles].mean(axis=1)
+    radial = centres * [0, 1, 1] / np.linalg.norm(centres[:, 1:], axis=1, keepdims=True)
+
+    def condensed(r):
+        return k * r - (1 - uniform) * k * (k @ r) / k.sum()
+    tube.set_filler_tangent(np.arange(len(area)), k, P * area, anchored=True,
+                            network=(np.full((len(area), 3), 1 / 3), radial, condensed))
+    inc = tube.advance(0.0)
+    assert inc.converged
+    assert all(r.linear_iterations <= 2 * r.iterations for r in inc.reports)
+    assert _mid_expansion(tube) == pytest.approx(w0 / (1 + uniform * 50.0 * w0 / P), rel=0.03)
+    carried = tube.filler_forces() - tube.solid.point_forces
+    motion = tube._network.rows @ tube.solid.u.x.array          # along the normals, from rest (mm)
+    expected = -np.sum(condensed(motion)[:, None] * radial, axis=0)
+    np.testing.assert_allclose(carried.reshape(-1, 3).sum(axis=0), expected, rtol=1e-9, atol=1e-9 * P * area.sum())

@@ -43,6 +43,15 @@ def test_one_fem_increment_equals_the_serial_one(two_ranks):
     assert two_ranks["energy_difference"] < 1e-9 and two_ranks["predictor_work"][0] != 0
 
 
+def test_the_filler_network_term_solves_as_on_one_rank(two_ranks):
+    """The filler's network stiffness as a non-local Newton term (contacts on each rank's
+    triangles, their motions summed over the ranks): the same deformed wall as on one
+    rank, to the GMRES tolerance."""
+    d = two_ranks["network"]
+    assert d["converged"] == [True, True] and min(d["gmres"]) > 0
+    assert d["wall_difference"] < 1e-6
+
+
 def test_wall_thickness_is_gathered_at_the_same_nodes(two_ranks):
     finite, finite_serial = two_ranks["thickness_nodes"]
     assert finite == finite_serial > 0 and two_ranks["thickness_same_nodes"]

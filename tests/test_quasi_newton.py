@@ -3,6 +3,7 @@ known. No solver is involved."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from orchestrator.quasi_newton import InterfaceAitken, InterfaceQuasiNewton
 
@@ -39,3 +40,15 @@ def test_aitken_is_exact_on_a_uniform_contraction_and_beats_the_plain_iteration_
             plain = a @ plain + b
         residual, reference = (np.linalg.norm(a @ v + b - v) for v in (x, plain))
         assert residual < (bound * np.linalg.norm(b) if bound else 1e-3 * reference), (residual, reference)
+
+
+def test_aitken_restarts_where_its_secant_overshot():
+    """A residual that grew more than RESTART_GROWTH times the last one's gives the plain
+    step (ω = 1): the secant of the last step no longer describes the map."""
+    aitken = InterfaceAitken()
+    x = np.zeros(3)
+    x = aitken.next_input(x, x + np.array([1.0, 0, 0]))
+    x = aitken.next_input(x, x + np.array([0.5, 0, 0]))
+    assert aitken.omega == pytest.approx(2.0)          # exact for the contraction 0.5
+    big = np.array([0.0, 3.0, 0.0])
+    assert np.array_equal(aitken.next_input(x, x + big), x + big) and aitken.omega == 1.0

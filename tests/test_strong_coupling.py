@@ -13,14 +13,19 @@ from tests.test_elbow import ROOT, STEP_MM, small_elbow
 pytestmark = [pytest.mark.slow]
 
 
-@pytest.fixture(scope="module", params=["none", "aitken"], ids=["last-solve", "aitken"])
+@pytest.fixture(scope="module", params=[("none", "network"), ("aitken", "local")],
+                ids=["last-solve-network", "aitken-local"])
 def strong(tmp_path_factory, request):
-    """The scene after one strongly coupled increment (at most 3 FEM solves), its summary;
-    the filler relaxed against the last FEM solve's wall, or Aitken's relaxation of it."""
+    """The scene after one strongly coupled increment (at most 3 FEM solves), its summary:
+    the filler relaxed against the last FEM solve's wall with the network's condensed
+    stiffness in the FEM, or against Aitken's relaxation of it with the local springs
+    (the default)."""
     from orchestrator.stage import Stage
 
+    acceleration, tangent = request.param
     data = small_elbow()
-    data.update(symmetry="half", coupling={"scheme": "strong", "max_iterations": 3, "acceleration": request.param})
+    data.update(symmetry="half", coupling={"scheme": "strong", "max_iterations": 3, "acceleration": acceleration,
+                                           "tangent": tangent})
     data["load"].update(stroke=f"{STEP_MM} mm", increments=1)
     stage = Stage(parse_case(data), ROOT / "cases" / "elbow.toml", tmp_path_factory.mktemp("strong"))
     stage.initialise()

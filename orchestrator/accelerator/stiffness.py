@@ -227,7 +227,8 @@ def wall_stiffness(balls: int, pair_ab: np.ndarray, pair_normal: np.ndarray, pai
     return np.divide(wall_k * others, wall_k + others, out=np.zeros(len(wall_k)), where=wall_k + others > 0)
 
 
-def condensed_stiffness(net: Network, motion: np.ndarray, rotations: bool = False, kind: str = "mumps") -> float:
+def condensed_stiffness(net: Network, motion: np.ndarray, rotations: bool = False, kind: str = "mumps",
+                        balls: "BallBlock | None" = None) -> float:
     """The network's stiffness (N/m) against one motion of its walls: ``motion`` (m, 3)
     per contact (0 on pairs and on walls that stay), the balls free to follow; with
     ``rotations`` the sticking tangential springs and the spins too (eq. 3.1's network:
@@ -235,11 +236,9 @@ def condensed_stiffness(net: Network, motion: np.ndarray, rotations: bool = Fals
     stiffness K (the closed contacts' springs) and f the load the unit motion puts on
     them, S = Σ kn (n·w)² + Σ kt |P w|² − fᵀ K⁻¹ f: the Schur complement of A K Aᵀ on
     that motion. Balls no closed contact holds are held; a floppy mode of the rest is
-    regularised (one sparse Cholesky)."""
-    pattern = Pattern(net, rotations)
-    closed = net.overlap > 0
-    kn = np.where(closed, net.kn, 0.0)
-    kt = np.where(closed, net.kt, 0.0) if rotations else None
+    regularised (one sparse Cholesky; ``balls``: one already made for ``rotations``)."""
+    balls = BallBlock(net, rotations, kind) if balls is None else balls
+    kn, kt = balls.kn, balls.kt
     reach = np.einsum("md,md->m", net.normal, motion)
     f = net.normal_operator(rotations).T @ (kn * reach)
     s = float(np.sum(kn * reach ** 2))
@@ -247,7 +246,45 @@ def condensed_stiffness(net: Network, motion: np.ndarray, rotations: bool = Fals
         slip = motion - net.normal * reach[:, None]
         f -= net.tangential_operator().T @ (np.repeat(kt, 3) * slip.ravel())
         s += float(np.sum(kt[:, None] * slip ** 2))
-    data = pattern.values(kn, kt)
-    free = data[pattern.diagonal] > 0
-    x = LinearSolver(pattern, kind).step(pattern.hold(data, free), np.where(free, f, 0.0), singular=True)
-    return s - float(f @ x)
+    return s - float(f @ balls.solve(f))
+
+
+class BallBlock:
+    """The balls' block of A K Aᵀ with the walls held: the closed contacts' normal springs
+    (with ``rotations`` their tangential springs and the spins too), balls no closed
+    contact holds held, factorised once (sparse Cholesky, regularised where a floppy
+    mode remains, which the loads it is given must not drive)."""
+
+    def __init__(self, net: Network, rotations: bool, kind: str = "mumps"):
+        pattern = Pattern(net, rotations)
+        closed = net.overlap > 0
+        self.kn = np.where(closed, net.kn, 0.0)
+        self.kt = np.where(closed, net.kt, 0.0) if rotations else None
+        data = pattern.values(self.kn, self.kt)
+        self.free = data[pattern.diagonal] > 0
+        self.data = pattern.hold(data, self.free)
+        self.solver = LinearSolver(pattern, kind)
+
+    def solve(self, f: np.ndarray) -> np.ndarray:
+        """K⁻¹ f (m), f (dofs,) N on the balls, 0 on the held ones."""
+        return self.solver.step(self.data, np.where(self.free, f, 0.0), singular=True)
+
+
+class WallCondensation:
+    """The network condensed on the motions of some of its wall contacts along their
+    normals, the balls free to follow: S r = k r − k B K⁻¹ Bᵀ (k r), with r (w,) m each
+    contact's wall motion towards its ball (its normal's direction, from the ball to the
+    wall), k their normal springs, B their normal rows and K the balls' block
+    (:class:`BallBlock`, one factorisation). S r (N) are the contacts' forces against that
+    motion: symmetric, positive semi-definite, at most the springs k themselves. The
+    contacts are ``rows`` of the network's list; a wall contact's tangential spring
+    stiffens K (with ``rotations``), its own tangential motion is not coupled."""
+
+    def __init__(self, net: Network, rows: np.ndarray, rotations: bool, kind: str = "mumps"):
+        self.balls = BallBlock(net, rotations, kind)
+        self.k = self.balls.kn[rows]
+        self.B = net.normal_operator(rotations)[rows]
+
+    def __call__(self, r: np.ndarray) -> np.ndarray:
+        f = self.k * r
+        return f - self.k * (self.B @ self.balls.solve(self.B.T @ f))

@@ -199,14 +199,18 @@ class Fem(Section):
 class Coupling(Section):
     """elbow: the FEM–DEM increment. "staggered": the paper's section 4, the FEM once with
     the last DEM state's forces and the constant predictor fem.filler_stiffness. "strong":
-    the FEM with the filler's wall stiffness from its contact network (each wall contact's
-    spring in series with its ball's other contacts, compression only, anchored at the
-    wall the filler was relaxed against), FEM and DEM iterated within the increment until
-    the interface converges."""
+    the FEM with the filler's wall stiffness from its contact network (``tangent``),
+    anchored at the wall the filler was relaxed against, and the filler column's against
+    the front plug (its secant over the iterations), FEM and DEM iterated within the
+    increment until the interface converges."""
     scheme: Literal["staggered", "strong"] = "staggered"
-    max_iterations: int = Field(8, ge=1, le=100, description="strong: FEM solves per increment at most")
+    tangent: Literal["local", "network"] = Field(
+        "local", description="strong: the filler's stiffness in the FEM's Newton: each wall contact's spring in "
+                               "series with its ball's other contacts, compression only (local), or the contact "
+                               "network condensed on the wall's contacts, linear (network)")
+    max_iterations: int = Field(12, ge=1, le=100, description="strong: FEM solves per increment at most")
     acceleration: Literal["none", "aitken", "iqn-ils"] = Field(
-        "none", description="strong: the wall the filler next relaxes against: the last FEM solve's (none), "
+        "aitken", description="strong: the wall the filler next relaxes against: the last FEM solve's (none), "
                             "Aitken's relaxation of it, or IQN-ILS over the increment's iterations "
                             "(orchestrator.quasi_newton)")
     displacement_tolerance: float = Field(1e-3, gt=0, le=1, description="strong: largest change of the wall's "

@@ -9,12 +9,13 @@ forces of the previous DEM state → the balls carried with the tube's sections 
 LIGGGHTS' walls follow the new FEM wall in steps of at most load.follow_fraction ball
 diameters → LIGGGHTS relaxes (with the accelerator if asked) → the filler forces for the
 next increment. The strongly coupled increment (coupling.scheme = "strong") gives the FEM
-the filler's wall stiffness from its contact network as well
-(:func:`orchestrator.accelerator.stiffness.wall_stiffness`, compression only), and
-iterates: the FEM again from the increment's start with the relaxed DEM state's forces,
-the stiffness anchored at the wall they were relaxed against, the balls carried to the
-new wall and relaxed, until the DEM's forces match those the FEM carried and the wall no
-longer moves (the coupling section's tolerances). Forming force = the FEM punch force on
+the filler's wall stiffness from its contact network as well (coupling.tangent: local
+springs or the network condensed on the wall, :meth:`ElbowScene.filler_stiffness`) and
+the filler column's secant stiffness on the front plug, and iterates: the FEM again from
+the increment's start with the relaxed DEM state's forces, the stiffness anchored at the
+wall they were relaxed against, the balls carried to the new wall (or its Aitken
+relaxation) and relaxed, until the DEM's forces match those the FEM carried and the wall
+no longer moves (the coupling section's tolerances). Forming force = the FEM punch force on
 the tube + the filler's force on the punch face. Units: SI (the FEM's shape measures in
 mm, as named).
 """
@@ -33,7 +34,7 @@ from adapters.fem import MM, WallShape, carry
 from meshes.tube import TriMesh, disc
 from orchestrator import summary
 from orchestrator.accelerator.network import network_from_contacts
-from orchestrator.accelerator.stiffness import condensed_stiffness, wall_stiffness
+from orchestrator.accelerator.stiffness import WallCondensation, condensed_stiffness, wall_stiffness
 from orchestrator.energy import Account, contact_energy, kinetic_energy
 from orchestrator.quasi_newton import InterfaceAitken, InterfaceQuasiNewton
 from orchestrator.scenes.coupled import Coupled
@@ -42,6 +43,7 @@ from orchestrator.scenes.filler import FillerScene, SceneError
 PRECOMPRESS_STEPS = 20
 PRELOAD_SOLVES = 8      # FEM solves at stroke 0 at most, until the tube carries the filler's forces
 PRELOAD_TOLERANCE = 0.03  # to this share (preload_tube: the first increment gains little below)
+SECANT_MOTION = 1e-8    # m: the front plug's least motion between iterations for a column secant
 ASYMMETRY = 0.5         # x wall thickness: a full model's wall further from its mirror image broke the symmetry
 
 
@@ -76,6 +78,8 @@ class ElbowScene(Coupled, FillerScene):
     tangent = np.zeros(0)      # strong: their stiffnesses (N/m), the next increment's filler tangent
     column = (0.0, 0.0)        # strong: the filler column's stiffness (N/m) and force (N) on the front plug
     interfaces: list = []      # strong: each increment's iterations (replaced, never mutated)
+    front_states: list = []    # strong: (front section's position along the tube (m), column force (N)) per iteration
+    secant = None              # strong: the column's last secant stiffness (N/m), column_secant
 
     def open(self, point=None):
         """The tube, the walls on its inner wall and LIGGGHTS."""
@@ -170,21 +174,26 @@ class ElbowScene(Coupled, FillerScene):
         that the first increment's loads neither rise from nothing nor jump by the
         filler's response to the tube's expansion. A short elbow-small's mismatch and
         first 0.5 mm increment's energy residual: one solve 18 % and -6.2 %, two 5.8 % and
-        -3.8 %, four 1.9 % and -2.6 %, six 0.9 % and -2.5 %. Its solves and last mismatch
-        are in :attr:`precompression`."""
+        -3.8 %, four 1.9 % and -2.6 %, six 0.9 % and -2.5 %. The strong scheme's solves
+        carry the filler's stiffness anchored at the wall it was relaxed against, as its
+        interface iterations do. Its solves and last mismatch are in
+        :attr:`precompression`."""
         tolerance, last = PRELOAD_TOLERANCE, math.inf
+        self.front_states = []
         for solves in range(1, PRELOAD_SOLVES + 1):
             before = self.fem.wall()
             self.advance_tube(None, time.perf_counter())
             self.follow_tube(before, self.fem.wall())
             state = self.settle("precompress: the tube under the filler")
-            self.load_filler(state)
+            self.load_filler(state, anchored=None)
             mismatch = self.fem.filler_mismatch()
             self.say(f"precompress: tube solve {solves}, its loads against the relaxed filler's {100 * mismatch:.3g} % "
                      f"(tolerance {100 * tolerance:g} %)")
             if mismatch <= tolerance or mismatch >= last:
                 break
+            self.load_filler(state, anchored=True)
             last = mismatch
+        self.load_filler(state)
         self.precompression.update(tube_preloaded=True, tube_solves=solves, tube_mismatch=mismatch)
         return state
 
@@ -244,6 +253,7 @@ class ElbowScene(Coupled, FillerScene):
         c = self.case.coupling
         tolerance = c.displacement_tolerance * self.fem.thickness_mm
         rows, previous, solved = [], None, None
+        self.front_states = []
         kind = {"aitken": InterfaceAitken, "iqn-ils": InterfaceQuasiNewton}.get(c.acceleration)
         accelerate = kind(self.fem.dot) if kind else None
         while True:
@@ -292,19 +302,43 @@ class ElbowScene(Coupled, FillerScene):
         force = self.fem.set_wall_loads(walls, tube)
         self.fem.add_plug_load(walls, self.dem.wall_index("front"), self.fem.wall().frames()[0][-1])
         if self.strong and anchored is not None:
-            self.tangent, self.column = self.filler_stiffness(state)
-            self.fem.set_filler_tangent(walls, tube, self.tangent, anchored, front=self.column)
+            self.tangent, self.column, network = self.filler_stiffness(state)
+            if anchored:
+                self.column = (self.column_secant(self.column), self.column[1])
+            self.fem.set_filler_tangent(walls, tube, self.tangent, anchored, front=self.column,
+                                        network=network if anchored else None)
         return force
 
-    def filler_stiffness(self, state: dict) -> tuple[np.ndarray, tuple[float, float]]:
+    def column_secant(self, column: tuple[float, float]) -> float:
+        """The filler column's stiffness (N/m) against the front plug's motion: the secant
+        −ΔF/Δx of its force F over the front section's position x along the tube, between
+        the last two relaxed states of the interface iterations (the last one measured,
+        kept across increments), else the network's ``column`` (stiffness, force). The
+        network's sticking springs overestimate it: the column slides. On the short
+        elbow at the Hertz stiffness the secant was 8.4e6 N/m against the network's
+        9.8e7, and the front end's motion the slowest mode of the interface."""
+        stiffness, force = column
+        c, R = self.fem.wall().frames()
+        x = float(c[-1] @ R[-1][:, 0])
+        if self.front_states and abs(x - self.front_states[-1][0]) > SECANT_MOTION:
+            secant = -(force - self.front_states[-1][1]) / (x - self.front_states[-1][0])
+            if 0 < secant < stiffness:
+                self.secant = secant
+        self.front_states = self.front_states + [(x, force)]
+        return stiffness if self.secant is None else self.secant
+
+    def filler_stiffness(self, state: dict) -> tuple[np.ndarray, tuple[float, float], tuple | None]:
         """The filler's stiffness on the tube in the state ``state``: each wall contact's
-        along its normal (N/m, :func:`orchestrator.accelerator.stiffness.wall_stiffness`),
-        and the filler column's against the front plug's motion along the tube with its
+        along its normal (N/m, :func:`orchestrator.accelerator.stiffness.wall_stiffness`);
+        the filler column's against the front plug's motion along the tube with its
         force that way ((N/m, N), the network condensed on that motion,
         :func:`orchestrator.accelerator.stiffness.condensed_stiffness`, for a
         frictional filler with its sticking tangential springs and spins: its normal
-        springs alone are a mechanism, 80 N/m against 3.8e8 at kn 2e7). Symmetry walls at
-        their own stiffness."""
+        springs alone are a mechanism, 80 N/m against 3.8e8 at kn 2e7); and with
+        coupling.tangent = "network" the network condensed on the tube wall's contacts,
+        (their unit normals (w, 3), r (w,) m → N,
+        :class:`orchestrator.accelerator.stiffness.WallCondensation`), else None.
+        Symmetry walls at their own stiffness."""
         pairs, walls, mat, dem = state["pairs"], state["walls"], self.contact, self.dem
         symmetry = dem.wall_index(SYMMETRY_WALL) if SYMMETRY_WALL in dem.walls else None
         factor, _ = mat.walls(walls.mesh, symmetry)
@@ -315,11 +349,25 @@ class ElbowScene(Coupled, FillerScene):
         net = network_from_contacts(dem.radii(), dem.positions(), np.c_[pairs.i, pairs.j] - 1, pairs.overlap,
                                     walls.particle - 1, walls.point, walls.overlap, mat.kn, mat.kt,
                                     wall_stiffness=factor)
+        row = np.full(len(walls), -1)                  # each wall contact's row in the network
+        kept = net.rows >= len(pairs)
+        row[net.rows[kept] - len(pairs)] = np.flatnonzero(kept)
+        network, balls = None, None
+        if self.case.coupling.tangent == "network":
+            on_tube = (walls.mesh == dem.wall_index("tube")) & (row >= 0)
+            condensation = WallCondensation(net, row[on_tube], rotations=mat.frictional)
+            balls = condensation.balls
+
+            def condensed(r: np.ndarray) -> np.ndarray:
+                out = np.zeros(len(walls))
+                out[on_tube] = condensation(r[on_tube])
+                return out
+            network = (normal, condensed)
         axis = self.fem.wall().frames()[1][-1][:, 0]
         on_front = walls.mesh == dem.wall_index("front")
         front = np.r_[np.zeros(len(pairs), bool), on_front][net.rows]
-        column = condensed_stiffness(net, np.where(front[:, None], axis, 0.0), rotations=mat.frictional)
-        return contacts, (column, float(walls.force[on_front].sum(axis=0) @ -axis))
+        column = condensed_stiffness(net, np.where(front[:, None], axis, 0.0), rotations=mat.frictional, balls=balls)
+        return contacts, (column, float(walls.force[on_front].sum(axis=0) @ -axis)), network
 
     def check_limits(self, row: dict):
         """Stop the run (a SceneError naming the cause) where the increment just recorded
