@@ -104,6 +104,7 @@ class Solid:
         self._solver = None
         self._matrix = None
         self._preconditioner = None    # with operators: the assembled tangent and theirs (add_operator)
+        self._whole = None             # with operators: the whole tangent as a shell matrix (_WithOperators)
         self._resultants = {}          # compiled forms of resultant(), by term
 
     # --- forms ---------------------------------------------------------------------
@@ -158,9 +159,10 @@ class Solid:
         if self._matrix is not None:
             self._matrix.destroy()
         self._matrix = fpetsc.create_matrix(self._forms[1])   # reassembled in place: MUMPS keeps its analysis
-        if self._preconditioner is not None:
-            self._preconditioner.destroy()
-            self._preconditioner = None
+        for name in ("_preconditioner", "_whole"):
+            if getattr(self, name) is not None:
+                getattr(self, name).destroy()
+                setattr(self, name, None)
         n = self.V.dofmap.index_map.size_local * self.V.dofmap.index_map_bs
         self._free_local = np.ones(len(self.u.x.array), dtype=bool)    # ghosts too
         for bc in self.bcs:
@@ -263,17 +265,16 @@ class Solid:
         self._solver.setType("gmres")
         self._solver.setGMRESRestart(GMRES_RESTART)
         self._solver.setTolerances(rtol=GMRES_RTOL, atol=0.0, max_it=GMRES_MAX_ITERATIONS)
-        whole = PETSc.Mat().createPython(A.getSizes(), context=_WithOperators(self, A, ops), comm=self.comm)
-        whole.setUp()
-        if self._preconditioner is None:
+        if self._whole is None:    # A is self._matrix, reassembled in place
+            self._whole = PETSc.Mat().createPython(A.getSizes(), context=_WithOperators(self, A), comm=self.comm)
+            self._whole.setUp()
             self._preconditioner = A.duplicate()
         P = self._preconditioner
         A.copy(P, structure=PETSc.Mat.Structure.SAME_NONZERO_PATTERN)
         for op in ops:
             op.precondition(P, self._free_local)
         P.assemble()
-        self._solver.setOperators(whole, P)
-        whole.destroy()
+        self._solver.setOperators(self._whole, P)
         return self._solver
 
     def newton(self, rtol: float = 1e-9, atol: float = 1e-8, max_iterations: int = 25,
@@ -435,11 +436,11 @@ class Solid:
 
 
 class _WithOperators:
-    """The Newton tangent A + Σ op.tangent as a PETSc shell matrix (its mult), the
-    Dirichlet dofs left to A."""
+    """The Newton tangent A + Σ op.tangent over the active operators as a PETSc shell
+    matrix (its mult), the Dirichlet dofs left to A."""
 
-    def __init__(self, solid: Solid, A: PETSc.Mat, ops: list):
-        self.solid, self.A, self.ops = solid, A, ops
+    def __init__(self, solid: Solid, A: PETSc.Mat):
+        self.solid, self.A = solid, A
         self.work, self.out = solid.u.vector.duplicate(), solid.u.vector.duplicate()
 
     def mult(self, mat, x: PETSc.Vec, y: PETSc.Vec):
@@ -448,7 +449,7 @@ class _WithOperators:
         self.work.array[:] = np.where(free, x.array_r, 0.0)
         self.work.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
         with self.work.localForm() as w, self.out.localForm() as o:
-            o.array[:] = sum(op.tangent(w.array_r) for op in self.ops)
+            o.array[:] = sum(op.tangent(w.array_r) for op in self.solid._active_operators())
         self.out.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
         self.out.array[~free] = 0.0
         y.axpy(1.0, self.out)

@@ -78,7 +78,7 @@ class ElbowScene(Coupled, FillerScene):
     tangent = np.zeros(0)      # strong: their stiffnesses (N/m), the next increment's filler tangent
     column = (0.0, 0.0)        # strong: the filler column's stiffness (N/m) and force (N) on the front plug
     interfaces: list = []      # strong: each increment's iterations (replaced, never mutated)
-    front_states: list = []    # strong: (front section's position along the tube (m), column force (N)) per iteration
+    front_state = None         # strong: (front section's position along the tube (m), column force (N)), last iteration
     secant = None              # strong: the column's last secant stiffness (N/m), column_secant
 
     def open(self, point=None):
@@ -179,7 +179,7 @@ class ElbowScene(Coupled, FillerScene):
         interface iterations do. Its solves and last mismatch are in
         :attr:`precompression`."""
         tolerance, last = PRELOAD_TOLERANCE, math.inf
-        self.front_states = []
+        self.front_state = None
         for solves in range(1, PRELOAD_SOLVES + 1):
             before = self.fem.wall()
             self.advance_tube(None, time.perf_counter())
@@ -253,7 +253,7 @@ class ElbowScene(Coupled, FillerScene):
         c = self.case.coupling
         tolerance = c.displacement_tolerance * self.fem.thickness_mm
         rows, previous, solved = [], None, None
-        self.front_states = []
+        self.front_state = None
         kind = {"aitken": InterfaceAitken, "iqn-ils": InterfaceQuasiNewton}.get(c.acceleration)
         accelerate = kind(self.fem.dot) if kind else None
         while True:
@@ -320,11 +320,11 @@ class ElbowScene(Coupled, FillerScene):
         stiffness, force = column
         c, R = self.fem.wall().frames()
         x = float(c[-1] @ R[-1][:, 0])
-        if self.front_states and abs(x - self.front_states[-1][0]) > SECANT_MOTION:
-            secant = -(force - self.front_states[-1][1]) / (x - self.front_states[-1][0])
+        if self.front_state is not None and abs(x - self.front_state[0]) > SECANT_MOTION:
+            secant = -(force - self.front_state[1]) / (x - self.front_state[0])
             if 0 < secant < stiffness:
                 self.secant = secant
-        self.front_states = self.front_states + [(x, force)]
+        self.front_state = (x, force)
         return stiffness if self.secant is None else self.secant
 
     def filler_stiffness(self, state: dict) -> tuple[np.ndarray, tuple[float, float], tuple | None]:
@@ -349,11 +349,11 @@ class ElbowScene(Coupled, FillerScene):
         net = network_from_contacts(dem.radii(), dem.positions(), np.c_[pairs.i, pairs.j] - 1, pairs.overlap,
                                     walls.particle - 1, walls.point, walls.overlap, mat.kn, mat.kt,
                                     wall_stiffness=factor)
-        row = np.full(len(walls), -1)                  # each wall contact's row in the network
-        kept = net.rows >= len(pairs)
-        row[net.rows[kept] - len(pairs)] = np.flatnonzero(kept)
         network, balls = None, None
         if self.case.coupling.tangent == "network":
+            row = np.full(len(walls), -1)              # each wall contact's row in the network
+            kept = net.rows >= len(pairs)
+            row[net.rows[kept] - len(pairs)] = np.flatnonzero(kept)
             on_tube = (walls.mesh == dem.wall_index("tube")) & (row >= 0)
             condensation = WallCondensation(net, row[on_tube], rotations=mat.frictional)
             balls = condensation.balls
