@@ -14,7 +14,7 @@ DEBIAN_PACKAGES = liggghts libliggghts-dev liggghts-doc python3-dolfinx python3-
 	python3-pytest-xdist
 STAMP = .cache/setup.stamp
 
-.PHONY: setup run test test-fast settle compress bulge compare-bulge elbow elbow-stiff elbow-paper compare-elbow elbow-small compare-half tradeoff tradeoff-elbow settle-mpi elbow-mpi mpi-small bench-accel extremes validate-fem limit-point-reference limit-point-options push-bend perf-fem clean
+.PHONY: setup run test test-fast settle compress bulge compare-bulge elbow elbow-stiff elbow-paper compare-elbow elbow-small compare-half tradeoff tradeoff-elbow settle-mpi elbow-mpi mpi-small bench-accel extremes kn-sweep scheme-independence validate-fem limit-point-reference limit-point-options push-bend perf-fem clean
 setup: $(STAMP)
 $(STAMP): Makefile
 	@missing=$$(for p in $(DEBIAN_PACKAGES); do dpkg-query -W -f='$${Status}\n' $$p 2>/dev/null \
@@ -124,6 +124,16 @@ bench-accel: setup
 # The short elbow at the edges of the process window, 16 cases one after another (about 1 h; not a CI test).
 extremes: setup
 	$(PYTHON) -m orchestrator extremes --out runs/extremes
+
+# The short elbow strongly coupled at kn 2e5, 2e6, 2e7 N/m and the balls' Hertz stiffness, and staggered
+# at 2e7: forming force and ovality against kn in runs/kn-sweep/stiffness.png (about 2 h; not a CI test).
+kn-sweep: setup
+	$(PYTHON) -m orchestrator filler-study stiffness --out runs/kn-sweep
+
+# The strong scheme at the Hertz stiffness (6 mm): its tolerances x0.5 and x2 and the increment halved
+# move the forming force by <= 2 % and the ovality by <= 0.5 points, or the target fails (exit 1; ~30 min).
+scheme-independence: setup
+	$(PYTHON) -m orchestrator filler-study scheme --out runs/scheme-independence
 
 # The tube model against analytic solutions (fine meshes; the tests run coarser ones).
 validate-fem: setup

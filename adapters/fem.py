@@ -133,6 +133,7 @@ class Fem:
         self.sections = Sections(self.tube.wall.points(), half=case.half)
         self.xdmf = None
         self.barycentric = np.zeros((0, 3))      # where the wall loads last set sit in their triangles
+        self.path = []                           # the last advance's sub-steps (fem.tube.Substep)
 
     @property
     def setup(self) -> TubeSetup:
@@ -232,10 +233,14 @@ class Fem:
 
     # --- the increment ---------------------------------------------------------------
 
-    def advance(self, stroke: float | None = None) -> Increment:
+    def advance(self, stroke: float | None = None, again: bool = False) -> Increment:
         """Push the punch to ``stroke`` (m; None: where it is) under the loads set
-        (fem.tube.Tube.advance)."""
-        return self.tube.advance(self.tube.stroke if stroke is None else stroke / MM)
+        (fem.tube.Tube.advance); ``again``: the last advance's increment once more, from
+        the state it began in (restored) under changed loads, its sub-steps begun where
+        the last advance's ended."""
+        inc = self.tube.advance(self.tube.stroke if stroke is None else stroke / MM, self.path if again else None)
+        self.path = inc.path
+        return inc
 
     def finite(self) -> bool:
         return bool(np.isfinite(self.tube.solid.u.x.array).all())

@@ -100,6 +100,18 @@ class Increment:
     newton_iterations: int
     time_s: float
     reports: list[NewtonReport] = field(default_factory=list)
+    path: list[Substep] = field(default_factory=list)     # its converged sub-steps, for a re-solve
+
+
+@dataclass
+class Substep:
+    """A converged sub-step of an increment: where it ended (fraction of the increment),
+    its displacement (mm, Function layout), the plug's station and the Newton's reference
+    residual (N)."""
+    part: float
+    u: np.ndarray
+    station: float | None
+    reference: float
 
 
 class Tube:
@@ -301,7 +313,7 @@ class Tube:
         mine = front.owned
         self.loads.reshape(-1, 3)[front.local[mine]] += f[front.index[mine]]
 
-    def advance(self, stroke: float) -> Increment:
+    def advance(self, stroke: float, path: list[Substep] | None = None) -> Increment:
         """Push the punch to ``stroke`` (mm) and bring the nodal loads from those the tube
         carries to ``loads``, both in proportion over the sub-steps (a cutback also cuts
         the change of the particles' forces; ``stroke`` may be the present one). Each
@@ -313,7 +325,14 @@ class Tube:
         (×1.5, up to the whole remainder). The tube's first stroke starts with the
         sub-step first_step: the punch force rises from 0 to its plastic plateau over a
         few hundredths of a mm, which one sub-step of a whole increment would take as a
-        single elastic-plastic step and its work as a single trapezoid."""
+        single elastic-plastic step and its work as a single trapezoid.
+
+        ``path``: the sub-steps of an earlier solve of this increment from the same state
+        (Increment.path), when only the loads changed since (a strongly coupled
+        increment's re-solve): each sub-step goes to the same fraction, begins at that
+        solve's displacement there and converges to the same absolute tolerance; a
+        cutback leaves the path. The elbow's re-solves took 16-35 Newton iterations
+        from the rate extrapolation."""
         t0 = time.perf_counter()
         s = self.setup
         inc = Increment(self.stroke, False, 0, 0, 0, 0.0)
@@ -322,26 +341,36 @@ class Tube:
         span = abs(stroke - s0)
         step = 1.0 if span == 0 else s.first_step if self._substep is None else min(1.0, 1.5 * self._substep / span)
         done, cuts = 0.0, 0                      # fraction of the increment reached, cutbacks in a row
+        path = list(path or [])
         while done < 1.0:
             part = 1.0 if done + step > 1.0 - 1e-12 else done + step
+            guess = path.pop(0) if path else None
+            if guess is not None:
+                part = guess.part
             target = s0 + part * (stroke - s0)
             self.solid.save()
             for contact in (self.contact, self._plug_support):
                 if contact is not None:
                     contact.begin_increment()
             start = self.solid.u.x.array.copy()
-            self.solid.u.x.array[:] += self._rate * (target - self.stroke)
+            if guess is None:
+                self.solid.u.x.array[:] += self._rate * (target - self.stroke)
+            else:
+                self.solid.u.x.array[:] = guess.u
             if self.plug is not None:
                 station = self.plug.value
-                self.plug.set(station + self._plug_rate * (target - self.stroke))
+                self.plug.set(station + self._plug_rate * (target - self.stroke) if guess is None else guess.station)
             self._predicted.x.array[:] = self.solid.u.x.array if self._anchor is None else \
                 u0 + part * (self._anchor - u0)
             self.punch.x.array[:] = target
             self.solid.point_forces = f0 + part * (f1 - f0)
-            report = self.solid.newton(rtol=s.newton_rtol, atol=s.newton_atol)
+            report = self.solid.newton(rtol=s.newton_rtol, atol=s.newton_atol,
+                                       scale=0.0 if guess is None else guess.reference)
             inc.reports.append(report)
             inc.newton_iterations += report.iterations
             if report.converged:
+                inc.path.append(Substep(part, self.solid.u.x.array.copy(),
+                                        None if self.plug is None else self.plug.value, report.reference))
                 self.solid.commit()
                 self._account(target, f0 + done * (f1 - f0), start)
                 if target != self.stroke:
@@ -354,6 +383,7 @@ class Tube:
                 step = min(1.5 * step, 1.0 - done)
                 cuts = 0
                 continue
+            path = []
             self.solid.restore()
             self.punch.x.array[:] = self.stroke
             self.solid.point_forces = f0 + done * (f1 - f0)

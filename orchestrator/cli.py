@@ -1,5 +1,5 @@
 """Command line: ``python3 -m orchestrator COMMAND ...``, one entry point for runs and
-studies: validate, run, compare, tradeoff, extremes, the solver studies
+studies: validate, run, compare, tradeoff, extremes, filler-study, the solver studies
 (:data:`orchestrator.studies.SOLVER_STUDIES`: bench-accel, validate-fem, perf-fem,
 push-bend; their options after the command, ``COMMAND --help``) and dem-script.
 
@@ -60,6 +60,16 @@ def _parser() -> argparse.ArgumentParser:
     x.add_argument("--out", type=Path, default=Path("runs/extremes"), help="output folder (default runs/extremes)")
     x.add_argument("--only", nargs="+", default=None, metavar="LABEL", help="only these cases, e.g. default kn/10")
     x.add_argument("--time-limit", type=float, default=None, help="s per case (default 1800)")
+    f = sub.add_parser("filler-study", help="the elbow at the filler's real stiffness: kn sweep, or the strong "
+                                            "scheme's independence of its settings",
+                       description="stiffness: cases/elbow-small.toml strongly coupled at kn 2e5, 2e6, 2e7 N/m and "
+                                   "the material's (Hertz), and staggered at 2e7; scheme: the same cut to 6 mm at "
+                                   "the material's stiffness, the coupling's tolerances x0.5 and x2 and the "
+                                   "increment halved (orchestrator.studies.filler). Writes DIR/results.json "
+                                   "(and DIR/stiffness.png).")
+    f.add_argument("study", choices=["stiffness", "scheme"])
+    f.add_argument("--out", type=Path, default=None, help="output folder (default runs/filler-<study>)")
+    f.add_argument("--time-limit", type=float, default=None, help="s per run (default 3600)")
     for name, (_, text) in SOLVER_STUDIES.items():
         sub.add_parser(name, help=text, add_help=False)
     d = sub.add_parser("dem-script", help="run a plain LIGGGHTS input deck through the binding",
@@ -218,6 +228,20 @@ def _extremes(a) -> int:
     return EXIT_OK
 
 
+def _filler_study(a) -> int:
+    from orchestrator.studies import filler
+
+    if a.time_limit is not None and not a.time_limit > 0:
+        _report(f"--time-limit {a.time_limit:g}: must be > 0 (s)")
+        return EXIT_BAD_INPUT
+    try:
+        results = filler.study(a.study, a.out or Path(f"runs/filler-{a.study}"), a.time_limit or filler.TIME_LIMIT)
+    except CaseError as e:
+        _report("\n".join(e.messages))
+        return EXIT_BAD_INPUT
+    return EXIT_OK if results.get("verdict", {"passed": True})["passed"] else EXIT_FAILED
+
+
 def main(argv=None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     if argv and argv[0] in SOLVER_STUDIES:     # the study's own options, parsed in the solver process
@@ -272,6 +296,8 @@ def main(argv=None) -> int:
         return _tradeoff(a)
     if a.cmd == "extremes":
         return _extremes(a)
+    if a.cmd == "filler-study":
+        return _filler_study(a)
     if not a.deck.is_file():
         _report(f"{a.deck}: no such LIGGGHTS input file")
         return EXIT_BAD_INPUT

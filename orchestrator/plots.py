@@ -239,3 +239,37 @@ def plot_extremes(rows: list[dict], thresholds: dict, png: Path):
     fig.tight_layout()
     fig.savefig(png, dpi=110)
     plt.close(fig)
+
+
+def plot_stiffness(rows: list[dict], png: Path):
+    """The filler-stiffness study (orchestrator.studies.filler): the forming force and the
+    largest ovality at full stroke against kn (completed runs, the staggered and strong
+    schemes apart), and each run's forming force against stroke (where it stopped marked)."""
+    fig, axes = plt.subplots(1, 3, figsize=(16, 4.8))
+    for scheme, marker in (("strong", "o"), ("staggered", "s")):
+        done = sorted((r for r in rows if r["completed"] and r["settings"].get("coupling.scheme") == scheme),
+                      key=lambda r: r["kn"])
+        if done:
+            kn = [r["kn"] for r in done]
+            axes[0].plot(kn, [r["forming_force_N"] for r in done], marker + "-", label=scheme)
+            axes[1].plot(kn, [100 * r["final_max_ovality"] for r in done], marker + "-", label=scheme)
+    for r in rows:
+        if "force_N" not in r:
+            continue
+        line, = axes[2].plot(r["stroke_mm"], r["force_N"], "-", label=r["label"])
+        if not r["completed"]:
+            axes[2].plot(r["stroke_mm"][-1], r["force_N"][-1], "x", color=line.get_color(), markersize=9)
+    for r in rows:
+        if r["label"] == "material" and r["completed"]:
+            for ax in axes[:2]:
+                ax.axvline(r["kn"], color="0.6", ls=":", label=f"material (Hertz) {r['kn']:.3g} N/m")
+    axes[0].set(xscale="log", xlabel="kn = kt (N/m)", ylabel="forming force at full stroke (N)")
+    axes[1].set(xscale="log", xlabel="kn = kt (N/m)", ylabel="largest ovality at full stroke (%)")
+    axes[2].set(xlabel="stroke (mm)", ylabel="forming force (N)", title="x: the run stopped")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.suptitle("The elbow against the filler's contact stiffness (cases/elbow-small.toml)")
+    fig.tight_layout()
+    fig.savefig(png, dpi=110)
+    plt.close(fig)

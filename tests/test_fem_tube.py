@@ -116,10 +116,36 @@ def test_failed_substep_is_undone_halved_and_completed(monkeypatch):
     assert abs(failing.forming_force() / direct.forming_force() - 1) < 1e-9
 
 
-def _filled_tube(blank: Blank, filler_tangent: bool) -> tuple[Tube, np.ndarray]:
-    """A linear elastic tube loaded by the pressure P on its inner wall, as one contact
-    force at each wall triangle's centre; the triangles' reference areas (mm²)."""
-    tube = Tube(TubeSetup(blank, ELASTIC, "linear_elastic", filler_tangent=filler_tangent))
+def test_a_re_solve_begun_on_the_last_path_ends_where_a_cold_one_does():
+    """An increment solved once (the pressure P as wall forces, pressed into a straight
+    die with friction and pushed 0.01 mm from rest, in first_step sub-steps), then again
+    from its start under 1 % more load: begun on the first solve's sub-steps (the strong
+    coupling's re-solve) it takes the same sub-steps without a cutback, in fewer Newton
+    iterations than the first solve (a cold re-solve: 4 cutbacks, 92 iterations against
+    14), and ends where the cold one does but for the friction's path (1e-4)."""
+    blank = Blank(15.0, 0.3, 30.0, around=16, along=6, half=True)
+    ri, ro = blank.inner_radius, blank.outer_radius
+    gap = 0.5 * P * ri ** 2 / (E * (ro ** 2 - ri ** 2)) * 2 * ro
+    tube, area = _filled_tube(blank, False, Die(Centreline(100.0), ro + gap, friction=0.05))
+    start, loads = tube.checkpoint(), tube.loads.copy()
+    first = tube.advance(0.01)
+    assert first.converged and first.substeps > 2
+
+    def resolve(path):
+        tube.restart(start)
+        tube.loads = 1.01 * loads
+        return tube.advance(0.01, path), tube.solid.u.x.array.copy()
+    cold, u_cold = resolve(None)
+    warm, u_warm = resolve(first.path)
+    assert cold.converged and warm.converged and warm.substeps == first.substeps and warm.cutbacks == 0
+    assert np.abs(u_warm - u_cold).max() < 1e-4 * np.abs(u_cold).max()
+    assert warm.newton_iterations < first.newton_iterations
+
+
+def _filled_tube(blank: Blank, filler_tangent: bool, die: Die | None = None) -> tuple[Tube, np.ndarray]:
+    """A linear elastic tube (in ``die``) loaded by the pressure P on its inner wall, as one
+    contact force at each wall triangle's centre; the triangles' reference areas (mm²)."""
+    tube = Tube(TubeSetup(blank, ELASTIC, "linear_elastic", die, filler_tangent=filler_tangent))
     corners = tube.wall.points()[tube.wall.triangles]
     area = 0.5 * np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1)
     centres = corners.mean(axis=1)

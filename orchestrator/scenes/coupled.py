@@ -30,13 +30,13 @@ class Coupled:
             self.fem.restart({k[4:]: v for k, v in point.arrays.items() if k.startswith("fem.")})
         self.fem.open_output(self.out / "tube.xdmf", append=point is not None)
 
-    def advance_tube(self, stroke: float | None, t0: float) -> dict:
+    def advance_tube(self, stroke: float | None, t0: float, again: bool = False) -> dict:
         """The FEM increment to ``stroke`` (m; None: the punch held) under the loads set,
-        begun at ``t0`` (perf_counter); its counts and time, or a Divergence with its last
-        residuals."""
+        begun at ``t0`` (perf_counter), or ``again`` (adapters.fem.Fem.advance); its
+        counts and time, or a Divergence with its last residuals."""
         if self.faults.due("fem", self.attempt):
             self.fem.poison_loads()
-        inc = self.fem.advance(stroke)
+        inc = self.fem.advance(stroke, again)
         stroke = self.fem.stroke if stroke is None else stroke
         if not inc.converged:
             last = inc.reports[-1] if inc.reports else None

@@ -270,9 +270,9 @@ class ElbowScene(Coupled, FillerScene):
             self.load_filler(state, anchored=True)
             relaxed_on = self.fem.displacement()
             self.fem.restore(snapshot)
-            again = self.advance_tube(stroke, time.perf_counter())
+            resolved = self.advance_tube(stroke, time.perf_counter(), again=True)
             for key in ("newton_iterations", "cutbacks", "time_s"):
-                fem[key] += again[key]
+                fem[key] += resolved[key]
             if accelerate is not None:   # the filler next relaxes against the accelerated wall
                 solved = self.fem.snapshot()
                 self.fem.set_displacement(accelerate.next_input(relaxed_on, self.fem.displacement()))

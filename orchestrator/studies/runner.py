@@ -1,18 +1,34 @@
 """Run a case text into a folder as an ordinary ``orchestrator run``, or find the run
-that folder already holds of the same text: what the studies that sweep cases share
-(tradeoff, extremes), so that a stopped study resumes where it stopped."""
+that folder already holds of the same text, so that a stopped study resumes where it
+stopped; and check every case text of a study before any runs. What the studies that
+sweep cases share (tradeoff, extremes, filler)."""
 from __future__ import annotations
 
 import json
 import subprocess
 import sys
 import time
+import tomllib
 from pathlib import Path
 
+from orchestrator.case import CaseError, parse_case
 from orchestrator.output import write_json
 
 ROOT = Path(__file__).resolve().parent.parent.parent
 MARKER = "run.json"      # exit code, cause and time of the run in the folder
+
+
+def check_all(texts: list[tuple[str, str]]):
+    """Raise CaseError with every problem of the (label, case text) pairs, each line
+    led by its label, before any of them runs."""
+    problems = []
+    for label, text in texts:
+        try:
+            parse_case(tomllib.loads(text))
+        except CaseError as e:
+            problems += [f"{label}: {m}" for m in e.messages]
+    if problems:
+        raise CaseError(problems)
 
 
 def finished(folder: Path, text: str) -> dict | None:

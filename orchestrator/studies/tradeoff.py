@@ -26,21 +26,24 @@ from pathlib import Path
 
 import numpy as np
 
-from orchestrator.case import CaseError, dump_case, parse_case
+from orchestrator.case import CaseError, dump_case
 from orchestrator.output import read_history, write_json
-from orchestrator.studies.runner import finished, run_case
+from orchestrator.studies.runner import check_all, finished, run_case
 
 REFERENCE, COARSEST = "reference", "coarsest"
 
 
 def with_settings(case: dict, settings: dict[str, object]) -> dict:
-    """A copy of the case dict with ``section.key`` settings replaced."""
+    """A copy of the case dict with ``section.key`` settings replaced (None: removed)."""
     out = copy.deepcopy(case)
     for name, value in settings.items():
         section, _, key = name.rpartition(".")
         if not section or not key:
             raise CaseError([f"--vary {name}: name a setting as section.key, e.g. load.increments"])
-        out.setdefault(section, {})[key] = value
+        if value is None:
+            out.get(section, {}).pop(key, None)
+        else:
+            out.setdefault(section, {})[key] = value
     return out
 
 
@@ -101,14 +104,7 @@ def sweep(case_path: Path, sweeps: dict[str, list], out: Path, fixed: dict | Non
     return the table's rows with errors."""
     base = with_settings(tomllib.loads(case_path.read_text()), fixed or {})
     runs = [(label, settings, dump_case(with_settings(base, settings))) for label, settings in plan(sweeps)]
-    problems = []
-    for label, _, text in runs:
-        try:
-            parse_case(tomllib.loads(text))
-        except CaseError as e:
-            problems += [f"{label}: {m}" for m in e.messages]
-    if problems:
-        raise CaseError(problems)
+    check_all([(label, text) for label, _, text in runs])
     rows = []
     for k, (label, settings, text) in enumerate(runs, 1):
         folder = out / label
