@@ -70,6 +70,7 @@ def _parser() -> argparse.ArgumentParser:
     f.add_argument("study", choices=["stiffness", "scheme"])
     f.add_argument("--out", type=Path, default=None, help="output folder (default runs/filler-<study>)")
     f.add_argument("--time-limit", type=float, default=None, help="s per run (default 3600)")
+    f.add_argument("--only", nargs="+", default=None, metavar="LABEL", help="only these runs, e.g. material")
     for name, (_, text) in SOLVER_STUDIES.items():
         sub.add_parser(name, help=text, add_help=False)
     d = sub.add_parser("dem-script", help="run a plain LIGGGHTS input deck through the binding",
@@ -235,7 +236,8 @@ def _filler_study(a) -> int:
         _report(f"--time-limit {a.time_limit:g}: must be > 0 (s)")
         return EXIT_BAD_INPUT
     try:
-        results = filler.study(a.study, a.out or Path(f"runs/filler-{a.study}"), a.time_limit or filler.TIME_LIMIT)
+        results = filler.study(a.study, a.out or Path(f"runs/filler-{a.study}"), a.time_limit or filler.TIME_LIMIT,
+                               a.only)
     except CaseError as e:
         _report("\n".join(e.messages))
         return EXIT_BAD_INPUT

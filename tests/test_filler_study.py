@@ -73,3 +73,9 @@ def test_a_bad_time_limit_is_refused_with_exit_2(tmp_path):
     r = cli("filler-study", "scheme", "--time-limit", "-5", "--out", tmp_path)
     assert r.returncode == 2 and "--time-limit -5" in r.stderr and "Traceback" not in r.stderr
     assert not any(tmp_path.iterdir())
+
+
+def test_an_unknown_run_label_is_refused_with_exit_2(tmp_path):
+    r = cli("filler-study", "stiffness", "--only", "kn=3e9", "--out", tmp_path)
+    assert r.returncode == 2 and "no run 'kn=3e9'" in r.stderr and "material" in r.stderr
+    assert not any(tmp_path.iterdir())

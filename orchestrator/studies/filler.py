@@ -26,7 +26,7 @@ import json
 import tomllib
 from pathlib import Path
 
-from orchestrator.case import dump_case, parse_case
+from orchestrator.case import CaseError, dump_case, parse_case
 from orchestrator.output import read_history, write_json
 from orchestrator.studies.extremes import BASE, folder_name, measures
 from orchestrator.studies.runner import check_all, finished, run_case
@@ -130,23 +130,29 @@ def _line(r: dict) -> str:
             + f", {r['elapsed_s']:.0f} s")
 
 
-def study(name: str, out: Path, time_limit: float = TIME_LIMIT, say=print) -> dict:
-    """Run the study ``name`` ("stiffness" or "scheme") into ``out``; its results (also
-    written to out/results.json, and for "stiffness" the plot out/stiffness.png)."""
+def study(name: str, out: Path, time_limit: float = TIME_LIMIT, only: list[str] | None = None, say=print) -> dict:
+    """Run the study ``name`` ("stiffness" or "scheme") into ``out``, or of its runs those
+    labelled ``only``; its results (also written to out/results.json, and for
+    "stiffness" the plot out/stiffness.png)."""
     base = tomllib.loads(BASE.read_text())
     plan = stiffness_plan() if name == "stiffness" else scheme_plan()
-    rows = run_plan(plan, base, out, time_limit, say)
+    unknown = sorted(set(only or []) - {label for label, _ in plan})
+    if unknown:
+        raise CaseError([f"filler-study {name}: no run {u!r} (runs: {', '.join(label for label, _ in plan)})"
+                         for u in unknown])
+    rows = run_plan([(label, s) for label, s in plan if not only or label in only], base, out, time_limit, say)
     results = {"study": name, "base": str(BASE), "runs": rows}
     for r in rows:
         say(_line(r))
     if name == "scheme":
-        results["verdict"] = verdict = scheme_verdict(rows)
-        for c in verdict["changes"]:
-            say(f"{c['label']:>18}: " + ("not comparable (a run did not complete)" if c["force"] is None else
-                                         f"forming force {100 * c['force']:+.2f} %, largest ovality "
-                                         f"{100 * c['ovality']:+.3f} points"))
-        say(f"scheme independence (force within {100 * TARGETS['force']:g} %, ovality within "
-            f"{100 * TARGETS['ovality']:g} points): {'passed' if verdict['passed'] else 'NOT passed'}")
+        if rows[0]["label"] == "defaults":      # the verdict needs the defaults' run
+            results["verdict"] = verdict = scheme_verdict(rows)
+            for c in verdict["changes"]:
+                say(f"{c['label']:>18}: " + ("not comparable (a run did not complete)" if c["force"] is None else
+                                             f"forming force {100 * c['force']:+.2f} %, largest ovality "
+                                             f"{100 * c['ovality']:+.3f} points"))
+            say(f"scheme independence (force within {100 * TARGETS['force']:g} %, ovality within "
+                f"{100 * TARGETS['ovality']:g} points): {'passed' if verdict['passed'] else 'NOT passed'}")
     else:
         from orchestrator.plots import plot_stiffness
         plot_stiffness(rows, out / "stiffness.png")
