@@ -128,12 +128,12 @@ extremes: setup
 # The short elbow strongly coupled at kn 2e5, 2e6, 2e7 N/m and the balls' Hertz stiffness, and staggered
 # at 2e7: forming force and ovality against kn in runs/kn-sweep/stiffness.png (about 2 h; not a CI test).
 kn-sweep: setup
-	$(PYTHON) -m orchestrator filler-study stiffness --out runs/kn-sweep
+	$(PYTHON) -m orchestrator filler-study stiffness
 
 # The strong scheme at the Hertz stiffness (6 mm): its tolerances x0.5 and x2 and the increment halved
 # move the forming force by <= 2 % and the ovality by <= 0.5 points, or the target fails (exit 1; ~30 min).
 scheme-independence: setup
-	$(PYTHON) -m orchestrator filler-study scheme --out runs/scheme-independence
+	$(PYTHON) -m orchestrator filler-study scheme
 
 # The tube model against analytic solutions (fine meshes; the tests run coarser ones).
 validate-fem: setup

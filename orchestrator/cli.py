@@ -68,7 +68,8 @@ def _parser() -> argparse.ArgumentParser:
                                    "increment halved (orchestrator.studies.filler). Writes DIR/results.json "
                                    "(and DIR/stiffness.png).")
     f.add_argument("study", choices=["stiffness", "scheme"])
-    f.add_argument("--out", type=Path, default=None, help="output folder (default runs/filler-<study>)")
+    f.add_argument("--out", type=Path, default=None, help="output folder (default runs/kn-sweep or "
+                                                          "runs/scheme-independence, as the make targets)")
     f.add_argument("--time-limit", type=float, default=None, help="s per run (default 3600)")
     f.add_argument("--only", nargs="+", default=None, metavar="LABEL", help="only these runs, e.g. material")
     for name, (_, text) in SOLVER_STUDIES.items():
@@ -236,7 +237,7 @@ def _filler_study(a) -> int:
         _report(f"--time-limit {a.time_limit:g}: must be > 0 (s)")
         return EXIT_BAD_INPUT
     try:
-        results = filler.study(a.study, a.out or Path(f"runs/filler-{a.study}"), a.time_limit or filler.TIME_LIMIT,
+        results = filler.study(a.study, a.out or Path(filler.OUT[a.study]), a.time_limit or filler.TIME_LIMIT,
                                a.only)
     except CaseError as e:
         _report("\n".join(e.messages))

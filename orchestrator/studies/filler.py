@@ -40,6 +40,7 @@ STRONG = {"coupling.scheme": "strong"}
 SHORT = {"load.stroke": "6 mm", "load.increments": 3}
 TARGETS = {"force": 0.02, "ovality": 0.005}     # relative; absolute (0.5 points)
 TIME_LIMIT = 3600.0      # s per run
+OUT = {"stiffness": "runs/kn-sweep", "scheme": "runs/scheme-independence"}    # default folders
 
 
 def _stiffness(kn: float) -> dict:
