@@ -33,8 +33,9 @@ def write_json(path: Path, data: dict):
 # The unit of each history dataset (its ``units`` attribute): by name, else by the name's
 # suffix; "1" is a ratio, "count" a number of things.
 UNITS = {"stroke": "m", "stroke_from": "m", "stroke_to": "m", "bin_centres": "m", "wall_pressure": "Pa",
-         "piston_force": "N", "bottom_force": "N", "wall_axial_force": "N", "tube_punch_force": "N",
-         "filler_punch_force": "N", "die_reaction": "N", "leading_plug_force": "N", "foundation_force": "N",
+         "piston_force": "N", "bottom_force": "N", "wall_axial_force": "N", "wall_normal_force": "N",
+         "friction_mobilisation": "1", "tube_punch_force": "N", "filler_punch_force": "N", "die_reaction": "N",
+         "leading_plug_force": "N", "foundation_force": "N",
          "wall_force": "N", "unbalanced_ratio": "1", "max_ovality": "1", "ovality": "1",
          "min_thickness_ratio": "1", "max_thickness_ratio": "1", "thickness_min": "1", "thickness_max": "1",
          "max_overlap_ratio": "1", "energy_relative_residual": "1", "converged": "true/false",

@@ -7,6 +7,7 @@ import os
 import shutil
 import subprocess
 
+import numpy as np
 import pytest
 
 from tests.conftest import PYTHON, ROOT, SMALL_CASE, cli, mpirun, write_case
@@ -100,6 +101,21 @@ def test_accelerated_compress_run_writes_its_stages(compress_runs):
     assert {"ratio_before", "ratio_after", "newton_iterations", "solve_time_s", "active_set_changes",
             "kind"} <= set(stages)
     assert len(stages["kind"]) == s["accelerator_stages"]["total"]
+
+
+def test_the_wall_friction_carries_at_most_its_coulomb_limit(compress_runs):
+    """The bore's friction mobilisation, |wall axial force| / (μ_w × wall normal force): each
+    contact's |Ft| ≤ μ_w Fn bounds the sum (2 % for the faceted bore's normals against the
+    radial direction); the summary repeats the last increment's."""
+    from orchestrator.output import read_history
+
+    for mode, out in compress_runs.items():
+        h = read_history(out / "history.h5")
+        m = h["friction_mobilisation"]
+        assert np.all(np.isfinite(m)) and np.all((m >= 0) & (m <= 1.02)), (mode, m)
+        assert np.all(h["wall_normal_force"] > 0)
+        s = json.loads((out / "summary.json").read_text())
+        assert s["results"]["wall_friction_mobilisation"] == pytest.approx(m[-1])
 
 
 def test_compare_plots_the_runs_side_by_side(compress_runs, tmp_path):

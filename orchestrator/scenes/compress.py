@@ -13,6 +13,15 @@ from meshes.tube import Centreline, TriMesh, disc, tube_wall
 from orchestrator.scenes.filler import FillerScene
 
 
+def friction_mobilisation(axial: float, normal: float, friction: float) -> float:
+    """How much of its Coulomb limit the bore's friction carries: |wall axial force| /
+    (μ_w × wall normal force), 0 to 1 (N, N, -); NaN without a normal force or friction.
+    A steadily pushed column slides along the wall at 1; a column that sprang back
+    after the piston stopped carries little."""
+    limit = friction * normal
+    return abs(axial) / limit if limit > 0 else math.nan
+
+
 class CompressScene(FillerScene):
     """A rigid straight tube filled with balls, optionally compressed by a piston."""
 
@@ -113,13 +122,17 @@ class CompressScene(FillerScene):
         pressure = sums / (2 * math.pi / self.case.mirror * tube.bore_radius * np.diff(edges))
         piston = self.whole(self.dem.wall_force("piston", walls))
         bottom = self.whole(self.dem.wall_force("bottom", walls))
+        axial, normal = self.whole(force_on_wall.sum(axis=0))[0], self.case.mirror * fr.sum()
         row = {"stroke": stroke, "piston_force": piston[0], "bottom_force": -bottom[0],
-               "wall_axial_force": self.whole(force_on_wall.sum(axis=0))[0], "unbalanced_ratio": state["ratio"],
+               "wall_axial_force": axial, "wall_normal_force": normal,
+               "friction_mobilisation": friction_mobilisation(axial, normal, self.case.particles.wall_friction),
+               "unbalanced_ratio": state["ratio"],
                "pair_contacts": len(state["pairs"]), "wall_contacts": len(walls),
                "wall_pressure": pressure, "bin_centres": 0.5 * (edges[1:] + edges[:-1]),
                "converged": state["converged"], **self.progress.clocks(), "dem_time_s": self.dem.run_time}
         self.say(f"  stroke {stroke * 1e3:.4f} mm: piston force {piston[0]:.4g} N, "
-                 f"bottom force {-bottom[0]:.4g} N, wall mean pressure {pressure.mean():.4g} Pa")
+                 f"bottom force {-bottom[0]:.4g} N, wall mean pressure {pressure.mean():.4g} Pa, "
+                 f"wall friction mobilised {100 * row['friction_mobilisation']:.3g} %")
         if self.root:
             self.history.append(row)
         self.last_row = row
@@ -130,7 +143,8 @@ class CompressScene(FillerScene):
     def results(self) -> dict:
         row = self.last_row
         return {"stroke_m": row["stroke"], "piston_force_N": row["piston_force"], "bottom_force_N": row["bottom_force"],
-                "wall_axial_force_N": row["wall_axial_force"],
+                "wall_axial_force_N": row["wall_axial_force"], "wall_normal_force_N": row["wall_normal_force"],
+                "wall_friction_mobilisation": row["friction_mobilisation"],
                 "mean_wall_pressure_Pa": float(np.mean(row["wall_pressure"]))}
 
     def finish(self):
