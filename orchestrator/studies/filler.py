@@ -22,11 +22,10 @@ Units: SI in the files, N, mm and % where named.
 """
 from __future__ import annotations
 
-import json
 import tomllib
 from pathlib import Path
 
-from orchestrator.case import CaseError, dump_case, parse_case
+from orchestrator.case import CaseError, dump_case
 from orchestrator.output import read_history, write_json
 from orchestrator.studies.extremes import BASE, folder_name, measures
 from orchestrator.studies.runner import check_all, finished, run_case
@@ -83,15 +82,14 @@ def _curves(folder: Path) -> dict:
 def run_plan(plan: list[tuple[str, dict]], base: dict, out: Path, time_limit: float, say=print) -> list[dict]:
     """Every run of the plan on ``base`` (a case dict), one after another; the rows."""
     texts = [(label, settings, dump_case(with_settings(base, settings))) for label, settings in plan]
-    check_all([(label, text) for label, _, text in texts])
+    cases = check_all([(label, text) for label, _, text in texts])
     rows = []
-    for k, (label, settings, text) in enumerate(texts, 1):
+    for k, ((label, settings, text), case) in enumerate(zip(texts, cases), 1):
         folder = out / folder_name(label)
         say(f"[{k}/{len(texts)}] {label}: output in {folder / 'run.log'}")
         result = finished(folder, text) or run_case(folder, text, time_limit)
-        data = tomllib.loads(text)
         row = {"label": label, "settings": settings, "run": str(folder), "elapsed_s": result["elapsed_s"],
-               "kn": parse_case(data).contact_model.kn, **measures(folder, data), **_curves(folder)}
+               "kn": case.contact_model.kn, **measures(folder, tomllib.loads(text)), **_curves(folder)}
         row["completed"] = result["exit_code"] == 0 and str(row.get("status")).startswith("completed")
         row["cause"] = None if row["completed"] else result["cause"]
         if row.get("max_ovality"):

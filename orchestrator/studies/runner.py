@@ -18,17 +18,18 @@ ROOT = Path(__file__).resolve().parent.parent.parent
 MARKER = "run.json"      # exit code, cause and time of the run in the folder
 
 
-def check_all(texts: list[tuple[str, str]]):
-    """Raise CaseError with every problem of the (label, case text) pairs, each line
-    led by its label, before any of them runs."""
-    problems = []
+def check_all(texts: list[tuple[str, str]]) -> list:
+    """The cases of the (label, case text) pairs, parsed before any of them runs; or
+    CaseError with every problem, each line led by its label."""
+    problems, cases = [], []
     for label, text in texts:
         try:
-            parse_case(tomllib.loads(text))
+            cases.append(parse_case(tomllib.loads(text)))
         except CaseError as e:
             problems += [f"{label}: {m}" for m in e.messages]
     if problems:
         raise CaseError(problems)
+    return cases
 
 
 def finished(folder: Path, text: str) -> dict | None:
