@@ -90,7 +90,9 @@ class ContactModel:
             origin = f"Hertz linearised at the impact velocity {p.characteristic_velocity:g} m/s"
         step = dem.timestep if dem.timestep is not None else \
             dem.timestep_fraction * critical_timestep(p.mass, kn, kt)
-        return cls(kn, kt, p.friction, p.wall_friction, p.mass, dem.damping, dem.viscous_damping, step, origin)
+        viscous = dem.viscous_damping
+        viscous = viscous if isinstance(viscous, float) else viscous.si(step)   # counted per DEM step
+        return cls(kn, kt, p.friction, p.wall_friction, p.mass, dem.damping, viscous, step, origin)
 
     @property
     def frictional(self) -> bool:

@@ -43,6 +43,7 @@ def dem_model(case, contact) -> dict:
         "accelerator": ACCELERATOR_MODELS[case.accelerator.mode],
         "timestep_s": contact.timestep,
         "critical_timestep_s": contact.critical_timestep,
+        "viscous_drag_per_s": contact.viscous,
     }
 
 
@@ -115,13 +116,16 @@ def shortfalls(summary: dict) -> list[str]:
 
 
 def relaxation(relaxations: list[dict], tolerance: float) -> dict:
-    """How the run's relaxations ended against their ``tolerance``: counts, the worst
-    ratio, and a warning where any ended above it."""
+    """How the run's relaxations ended against their ``tolerance``: counts, LIGGGHTS steps
+    (all, and per increment's relaxation on average), the worst ratio, and a warning where
+    any ended above it."""
     above = [r for r in relaxations if not r["converged"]]
     increments = [r for r in relaxations if r["label"].startswith("increment")]
     late = [r for r in increments if not r["converged"]]
     out = {"tolerance": tolerance, "settles": len(relaxations), "above_tolerance": len(above),
            "increments": len(increments), "increments_above_tolerance": len(late),
+           "steps": sum(r["steps"] for r in relaxations),
+           "steps_per_increment": sum(r["steps"] for r in increments) / max(1, len(increments)),
            "worst_ratio": max((r["ratio"] for r in relaxations), default=float("nan")),
            "first_above": [r["label"] for r in above[:5]], "warning": None}
     if above:

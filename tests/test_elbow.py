@@ -18,18 +18,16 @@ STEP_MM = 1.25      # stroke per increment
 
 
 def small_elbow() -> dict:
-    """cases/elbow.toml on a 40 mm blank with 2 mm balls (about 3,900), elastic, 2.5 mm of
-    stroke; the filler pressed to 1 MPa first, a 3 mm leading plug in the front end (with
-    the case's 10 mm one this elastic blank's second increment stalls, see the README).
+    """cases/elbow-small.toml (a 40 mm blank with 2 mm balls, about 3,900, the softened
+    filler, staggered), elastic, 2.5 mm of stroke; the filler pressed to 1 MPa first, a
+    3 mm leading plug in the front end (with the case's 10 mm one this elastic blank's
+    second increment stalls, see the README).
     The full model may collapse out of the bend plane soon after, which a half model
     cannot follow: at 4 mm on one machine (ovality 7.9 %, 5 FEM cutbacks), at 2.74 mm on
     another (its Newton stalled at 10 N after 7 cutbacks on the way to 3 mm)."""
-    data = tomllib.loads((ROOT / "cases" / "elbow.toml").read_text())
-    data["tube"]["straight_length"] = "40 mm"
-    data["particles"]["diameter"] = "2 mm"
+    data = tomllib.loads((ROOT / "cases" / "elbow-small.toml").read_text())
     data["die"]["leading_plug"] = "3 mm"
     data["load"].update(stroke=f"{2 * STEP_MM} mm", increments=2)
-    data["fem"].update(along=12)
     for key in ("yield_stress", "swift_strength", "swift_exponent"):
         data["fem"].pop(key)
     data["output"]["snapshot_every"] = 1
@@ -43,7 +41,7 @@ def run_elbow(out, symmetry: str):
 
     data = small_elbow()
     data["symmetry"] = symmetry
-    stage = Stage(parse_case(data), ROOT / "cases" / "elbow.toml", out)
+    stage = Stage(parse_case(data), ROOT / "cases" / "elbow-small.toml", out)
     scene = stage.scene
     stage.initialise()
     forces = []

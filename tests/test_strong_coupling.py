@@ -27,7 +27,7 @@ def strong(tmp_path_factory, request):
     data.update(symmetry="half", coupling={"scheme": "strong", "max_iterations": 3, "acceleration": acceleration,
                                            "tangent": tangent})
     data["load"].update(stroke=f"{STEP_MM} mm", increments=1)
-    stage = Stage(parse_case(data), ROOT / "cases" / "elbow.toml", tmp_path_factory.mktemp("strong"))
+    stage = Stage(parse_case(data), ROOT / "cases" / "elbow-small.toml", tmp_path_factory.mktemp("strong"))
     stage.initialise()
     stage.scene.increment(1, STEP_MM * MM)
     stage.increment_done(1)

@@ -6,11 +6,11 @@ from __future__ import annotations
 
 import math
 import os
-from typing import Literal, Optional
+from typing import Literal, Optional, Union
 
 from pydantic import BaseModel, Field, root_validator, validator
 
-from orchestrator.case.quantities import quantity, strict
+from orchestrator.case.quantities import STEP_EXAMPLES, InSteps, quantity, strict
 from orchestrator.contact import ContactModel
 
 # Memory per ball of a run: LIGGGHTS with its contact lists gathered took 1.8 kB per ball
@@ -47,17 +47,42 @@ def Q(unit: str, default=..., **limits):
     return Field(default, unit=unit, **limits)
 
 
+def QS(unit: str, default, low: float, high: float, steps: float, **info):
+    """A DEM time ("s") or rate ("1/s") that may be counted in time steps instead
+    (:class:`~orchestrator.case.quantities.InSteps`, made SI by :class:`Case`): in SI
+    within [``low``, ``high``] (a time above 0), in steps at most ``steps``."""
+    return Field(default, unit=unit, steps=(low, high, steps), **info)
+
+
+def in_si(section: "Section", step: float, *names: str) -> "Section":
+    """``section`` with its fields ``names`` that count DEM steps made SI at the time step
+    ``step`` (s)."""
+    values = {n: getattr(section, n).si(step) for n in names if isinstance(getattr(section, n), InSteps)}
+    return section.copy(update=values) if values else section
+
+
 class Section(BaseModel):
     class Config:
         extra = "forbid"
         validate_assignment = True
+        arbitrary_types_allowed = True
 
     @validator("*", pre=True)
     def _units(cls, value, field):
-        unit = field.field_info.extra.get("unit")
+        extra = field.field_info.extra
         if value is None:
             return value
-        return quantity(value, unit) if unit else strict(value, field)
+        if "steps" not in extra:
+            return quantity(value, extra["unit"]) if "unit" in extra else strict(value, field)
+        unit, (low, high, most) = extra["unit"], extra["steps"]
+        value = quantity(value, unit, steps=True)
+        if isinstance(value, InSteps):
+            if value.value > most:
+                raise ValueError(f"allowed at most {most:g} {'steps' if value.power > 0 else 'per step'}")
+        elif not (low <= value <= high and (value > 0 or unit != "s")):
+            raise ValueError(f"{value:g} {unit}: allowed {low:g} {'<' if unit == 's' else '<='} value <= {high:g} "
+                             f"{unit}, or counted in DEM steps (e.g. \"{STEP_EXAMPLES[unit]}\")")
+        return value
 
 
 class Tube(Section):
@@ -126,10 +151,11 @@ class Dem(Section):
     timestep: Optional[float] = Q("s", None, gt=0)
     timestep_fraction: float = Field(0.2, gt=0, le=1.0)
     damping: float = Field(0.3, ge=0, le=1.0, description="normal contact damping, fraction of critical")
-    viscous_damping: float = Field(0.0, ge=0, le=1e6, description="global damping rate c (1/s): F = -m c v")
+    viscous_damping: Union[float, InSteps] = QS("1/s", 0.0, 0, 1e6, 1, description="global damping rate c "
+                                                "(1/s, or per DEM step): F = -m c v")
     gravity: float = Q("m/s^2", 9.81, ge=0, le=1e4)
     settle_tolerance: float = Field(1e-2, gt=0, lt=1)
-    max_settle_time: float = Q("s", 0.1, gt=0, le=100)
+    max_settle_time: Union[float, InSteps] = QS("s", 0.1, 0, 100, 1e9)
     check_every: int = Field(2000, ge=10, le=10_000_000)
     seed: int = Field(15485863, ge=10001, le=2**31 - 1)
     max_overlap: float = Field(0.4, gt=0, le=1.0, description="largest pair or wall overlap, fraction of the "
@@ -144,7 +170,7 @@ class Load(Section):
     stroke: float = Q("m", 0.0, ge=0)
     increments: int = Field(1, ge=1, le=100000)
     piston_speed: float = Q("m/s", 0.05, gt=0, le=100)
-    relax_time: float = Q("s", 0.01, gt=0, le=100)
+    relax_time: Union[float, InSteps] = QS("s", 0.01, 0, 100, 1e9)
     follow_fraction: float = Field(0.1, gt=0, le=1.0, description="elbow: largest ball move per wall update, "
                                                                    "fraction of the ball diameter")
     follow_steps: int = Field(50, ge=1, le=1_000_000, description="elbow: LIGGGHTS steps after each wall update")
@@ -273,6 +299,8 @@ class Case(BaseModel):
             raise ValueError(f"particles.diameter = {p.diameter * 1e3:g} mm: must be less than half the "
                              f"tube bore ({bore * 1e3:g} mm) for a packing")
         contact = ContactModel.from_sections(p, dem)
+        v["dem"] = dem = in_si(dem, contact.timestep, "max_settle_time", "viscous_damping")
+        v["load"] = load = in_si(load, contact.timestep, "relax_time")
         dt_c = contact.critical_timestep
         if dem.timestep is not None and dem.timestep > dt_c:
             raise ValueError(f"dem.timestep = {dem.timestep:g} s: above the critical step "

@@ -198,7 +198,8 @@ class FillerScene:
         max_time = self.case.dem.max_settle_time if max_time is None else max_time
         state = self.accelerated_settle(label, max_time) if self.accelerator is not None else \
             self.damped_settle(label, min_time, max_time)
-        self.relaxations.append({"label": label, "ratio": state["ratio"], "converged": state["converged"]})
+        self.relaxations.append({"label": label, "ratio": state["ratio"], "converged": state["converged"],
+                                 "steps": state["steps"]})
         if not state["converged"] and self.case.dem.require_relaxed:
             raise SceneError(f"{label}: the relaxation ended at unbalanced ratio {state['ratio']:.3g}, above its "
                              f"tolerance {self.tolerance:g} (dem.require_relaxed = true)")
@@ -206,25 +207,26 @@ class FillerScene:
 
     def damped_settle(self, label: str, min_time: float, max_time: float) -> dict:
         """LIGGGHTS' damped dynamics, the ratio checked every dem.check_every steps."""
-        case = self.case
-        steps = case.dem.check_every
-        t = 0.0
+        case, dt = self.case, self.contact.timestep
+        steps, least, most = case.dem.check_every, round(min_time / dt), round(max_time / dt)
+        done = 0
         while True:
             self.dem.run(steps)
-            t += steps * self.contact.timestep
+            done += steps
+            t = done * dt
             state = self.measure()
             ke = self.dem.kinetic_energy()
-            self.say(f"{label}: t = {t * 1e3:8.3f} ms  unbalanced ratio = {state['ratio']:.3e}  "
+            self.say(f"{label}: t = {t * 1e3:8.3f} ms ({done} steps)  unbalanced ratio = {state['ratio']:.3e}  "
                      f"KE = {ke:.3e} J  contacts = {len(state['pairs'])} + {len(state['walls'])} wall")
             if not math.isfinite(state["ratio"]):
                 raise SceneError(f"{label}: the unbalanced ratio is {state['ratio']} (no contact forces)")
-            if t >= min_time and state["ratio"] < case.dem.settle_tolerance:
-                state["converged"] = True
+            if done >= least and state["ratio"] < case.dem.settle_tolerance:
+                state.update(converged=True, steps=done)
                 return state
-            if t >= max_time:
+            if done >= most:
                 self.say(f"{label}: max time {max_time * 1e3:g} ms reached above tolerance "
                          f"{case.dem.settle_tolerance:g}")
-                state["converged"] = False
+                state.update(converged=False, steps=done)
                 return state
 
     def accelerated_settle(self, label: str, max_time: float) -> dict:
@@ -246,7 +248,7 @@ class FillerScene:
         self.say(f"{label}: unbalanced ratio {state['ratio']:.3e} after {result['steps']} LIGGGHTS steps "
                  f"and {sum(r['kind'] == 'solve' for r in acc.stages[first:])} solves"
                  + ("" if result["converged"] else f", above tolerance {acc.settings.tolerance:g}"))
-        state["converged"] = result["converged"]
+        state.update(converged=result["converged"], steps=result["steps"])
         return state
 
     def relax(self, label: str) -> dict:
