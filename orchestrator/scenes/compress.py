@@ -10,16 +10,7 @@ import numpy as np
 
 from adapters.dem import WallContacts
 from meshes.tube import Centreline, TriMesh, disc, tube_wall
-from orchestrator.scenes.filler import FillerScene
-
-
-def friction_mobilisation(axial: float, normal: float, friction: float) -> float:
-    """How much of its Coulomb limit the bore's friction carries: |wall axial force| /
-    (μ_w × wall normal force), 0 to 1 (N, N, -); NaN without a normal force or friction.
-    A steadily pushed column slides along the wall at 1; a column that sprang back
-    after the piston stopped carries little."""
-    limit = friction * normal
-    return abs(axial) / limit if limit > 0 else math.nan
+from orchestrator.scenes.filler import FillerScene, friction_mobilisation
 
 
 class CompressScene(FillerScene):

@@ -38,7 +38,7 @@ from orchestrator.accelerator.stiffness import WallCondensation, condensed_stiff
 from orchestrator.energy import Account, contact_energy, kinetic_energy
 from orchestrator.quasi_newton import InterfaceAitken, InterfaceQuasiNewton
 from orchestrator.scenes.coupled import Coupled
-from orchestrator.scenes.filler import FillerScene, SceneError
+from orchestrator.scenes.filler import FillerScene, SceneError, friction_mobilisation
 
 PRECOMPRESS_STEPS = 20
 PRELOAD_SOLVES = 8      # FEM solves at stroke 0 at most, until the tube carries the filler's forces
@@ -406,6 +406,7 @@ class ElbowScene(Coupled, FillerScene):
         die = self.whole(self.fem.die_reaction())
         foundation = self.whole(self.fem.foundation_force())
         on = walls.mesh == self.dem.wall_index("tube")
+        normal = self.case.mirror * np.linalg.norm(walls.force_normal[on], axis=1).sum()
         energy = self.account.balance(self.tube_energy(), *self.filler_energy(state))
         radius = self.case.particles.diameter / 2
         row = {"stroke": stroke, "piston_force": forming, "tube_punch_force": tube_punch,
@@ -413,6 +414,9 @@ class ElbowScene(Coupled, FillerScene):
                "leading_plug_force": self.whole(self.fem.plug_reaction()),
                "foundation_force": np.linalg.norm(foundation),
                "wall_force": np.linalg.norm(self.whole(walls.force[on].sum(axis=0))),
+               "wall_normal_force": normal, "friction_mobilisation": friction_mobilisation(
+                   self.case.mirror * np.linalg.norm(walls.force_tangential[on], axis=1).sum(), normal,
+                   self.case.particles.wall_friction),
                "bend_angle_deg": self.fem.bend_angle(), "max_ovality": shape["ovality"].max(),
                "min_thickness_ratio": shape["thickness_min"].min(),
                "max_thickness_ratio": shape["thickness_max"].max(), "wrinkle_mm": shape["wrinkle_mm"],
@@ -433,7 +437,8 @@ class ElbowScene(Coupled, FillerScene):
         self.say(f"  stroke {stroke * 1e3:.2f} mm, bend {row['bend_angle_deg']:.1f} deg: forming force "
                  f"{forming:.4g} N (tube {tube_punch:.4g} N + filler {row['filler_punch_force']:.4g} N), "
                  f"ovality {row['max_ovality']:.3g}, t/t0 {row['min_thickness_ratio']:.3f}–"
-                 f"{row['max_thickness_ratio']:.3f}, ratio {state['ratio']:.2e}, energy residual "
+                 f"{row['max_thickness_ratio']:.3f}, wall friction mobilised {100 * row['friction_mobilisation']:.3g} %, "
+                 f"ratio {state['ratio']:.2e}, energy residual "
                  f"{100 * energy['relative_residual']:.2f} % of the punch work {energy['punch_work_J']:.4g} J")
         if self.root:
             self.history.append(row, position_mm=shape["position_mm"])
@@ -451,7 +456,8 @@ class ElbowScene(Coupled, FillerScene):
         return {"stroke_m": row["stroke"], "forming_force_N": row["piston_force"],
                 "bend_angle_deg": row["bend_angle_deg"], "max_ovality": row["max_ovality"],
                 "min_thickness_ratio": row["min_thickness_ratio"], "max_thickness_ratio": row["max_thickness_ratio"],
-                "wrinkle_mm": row["wrinkle_mm"], "energy_relative_residual": row["energy_relative_residual"]}
+                "wrinkle_mm": row["wrinkle_mm"], "energy_relative_residual": row["energy_relative_residual"],
+                "wall_friction_mobilisation": row["friction_mobilisation"]}
 
     def symmetry_broken(self, row: dict) -> bool:
         """Whether the increment's wall is further than ASYMMETRY t from its mirror image."""

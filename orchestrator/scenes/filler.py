@@ -45,6 +45,16 @@ class Divergence(SceneError):
         self.cause = cause
 
 
+def friction_mobilisation(axial: float, normal: float, friction: float) -> float:
+    """How much of its Coulomb limit the bore's friction carries: |wall axial force| /
+    (μ_w × wall normal force), 0 to 1 (N, N, -); NaN without a normal force or friction.
+    A steadily pushed column slides along the wall at 1; a column that sprang back
+    after the piston stopped carries little. With the sum of the contacts' tangential
+    force magnitudes as ``axial``, the share of their Coulomb limit the contacts use."""
+    limit = friction * normal
+    return abs(axial) / limit if limit > 0 else math.nan
+
+
 def tube_spin(x: np.ndarray, rotations: bool) -> np.ndarray | None:
     """The spin of the whole packing about the straight tube's axis (x), in ΔU's layout:
     without tangential springs (eq. 3.2) no round wall resists it, so it is excluded (a
