@@ -15,9 +15,10 @@ Isotropic hardening is Swift's σy(ε̄p) = K (ε0 + ε̄p)^n with ε0 = (σ0/K)
 Newton to round-off.
 
 Everything is vectorised over points: F (k, 3, 3) → first Piola–Kirchhoff P (k, 3, 3).
-The consistent tangent dP/dF is the exact derivative of that update, by the complex
-step (Im P(F + ih E_ij)/h, no cancellation), so no hand-derived tangent can disagree
-with the stress.
+The consistent tangent dP/dF is the exact derivative of that update: in closed form at
+the points that stay elastic, by the complex step (Im P(F + ih E_ij)/h, no cancellation)
+where the return map is active, so no hand-derived plastic tangent can disagree with the
+stress (tests check the closed form against the complex step).
 """
 from __future__ import annotations
 
@@ -211,15 +212,52 @@ def stored_energy(steel: Steel, model: str, F: np.ndarray, state: State, volumet
     return 0.25 * K * (J ** 2 - 1) - 0.5 * K * np.log(J) + 0.5 * mu * (np.trace(be, axis1=1, axis2=2) - free)
 
 
-def tangent(steel: Steel, model: str, F: np.ndarray, state: State,
-            volumetric: bool = True) -> tuple[np.ndarray, np.ndarray, State]:
-    """(P, A = dP/dF (k, 3, 3, 3, 3) with A[:, i, j, k, l] = ∂P_ij/∂F_kl, trial state);
-    ``volumetric`` as in :func:`update`."""
-    P, trial = update(steel, model, F, state, volumetric)
+def elastic_tangent(steel: Steel, model: str, F: np.ndarray, state: State, volumetric: bool = True) -> np.ndarray:
+    """A = dP/dF (k, 3, 3, 3, 3) of :func:`update` where no point yields: Hooke's
+    K δij δkl + 2μ (sym − ⅓ δij δkl) (small strain), or with b̄ = J^(−2/3) F C̄p⁻¹ Fᵀ,
+    τ = ½K(J² − 1) I + μ dev b̄ and P = τ F⁻ᵀ (finite strain):
+    ∂P_ij/∂F_kl = ∂τ_ia/∂F_kl (F⁻ᵀ)_aj − τ_ia (F⁻ᵀ)_al (F⁻ᵀ)_kj, where
+    ∂b̄_ia/∂F_kl = −⅔ (F⁻ᵀ)_kl b̄_ia + J^(−2/3) (δik M_al + δak M_il), M = F C̄p⁻¹:
+    outer products of 3 × 3 matrices per point."""
+    K, mu, eye = (steel.bulk if volumetric else 0.0), steel.shear, np.eye(3)
+    if model not in FINITE:
+        sym = 0.5 * (np.einsum("ik,jl->ijkl", eye, eye) + np.einsum("il,jk->ijkl", eye, eye))
+        vol = np.einsum("ij,kl->ijkl", eye, eye)
+        return np.broadcast_to(K * vol + 2 * mu * (sym - vol / 3), F.shape + (3, 3)).copy()
+    J, Finv = _det_inv(F)
+    H = np.swapaxes(Finv, 1, 2)
+    c = (J ** (-2 / 3))[:, None, None]
+    M = F @ state.plastic
+    b = c * M @ np.swapaxes(F, 1, 2)
+    tau = (0.5 * K * (J ** 2 - 1))[:, None, None] * eye + mu * _dev(b)
+    dtr = -2 / 3 * np.trace(b, axis1=1, axis2=2)[:, None, None] * H + 2 * c * M     # ∂ tr b̄ / ∂F
+    outer = lambda x, y, pattern: np.einsum(pattern, x, y)  # noqa: E731
+    return (outer(H, (K * J ** 2)[:, None, None] * H - mu / 3 * dtr, "kij,kml->kijml")
+            + outer(-2 / 3 * mu * b @ H, H, "kij,kml->kijml")
+            + outer(mu * c * M - tau @ H, H, "kil,kmj->kijml")
+            + np.einsum("im,klj->kijml", eye, mu * c * np.swapaxes(M, 1, 2) @ H))
+
+
+def complex_step_tangent(steel: Steel, model: str, F: np.ndarray, state: State, volumetric: bool = True) -> np.ndarray:
+    """A = dP/dF (k, 3, 3, 3, 3) of :func:`update` by the complex step, Im P(F + ih E_kl)/h."""
     A = np.empty(F.shape + (3, 3))
     for k in range(3):
         for l in range(3):
             Fc = F.astype(complex)
             Fc[:, k, l] += 1j * STEP
             A[:, :, :, k, l] = update(steel, model, Fc, state, volumetric)[0].imag / STEP
+    return A
+
+
+def tangent(steel: Steel, model: str, F: np.ndarray, state: State,
+            volumetric: bool = True) -> tuple[np.ndarray, np.ndarray, State]:
+    """(P, A = dP/dF (k, 3, 3, 3, 3) with A[:, i, j, k, l] = ∂P_ij/∂F_kl, trial state);
+    ``volumetric`` as in :func:`update`. Closed form where the point stays elastic
+    (:func:`elastic_tangent`), the complex step of the return map where it yields."""
+    P, trial = update(steel, model, F, state, volumetric)
+    yields = trial.eps_p != state.eps_p
+    A = np.empty(F.shape + (3, 3))
+    for part, of in ((~yields, elastic_tangent), (yields, complex_step_tangent)):
+        if part.any():
+            A[part] = of(steel, model, F[part], State(state.plastic[part], state.eps_p[part]), volumetric)
     return P, A, trial

@@ -19,6 +19,9 @@ Why P2 on hex8 with one layer: it bends a thin wall correctly (P1 locks; see
 """
 from __future__ import annotations
 
+import contextlib
+import functools
+
 import time
 from dataclasses import dataclass, field
 
@@ -59,6 +62,22 @@ class NewtonReport:
     linear_iterations: int = 0    # GMRES iterations over the increment (with operators, Solid.add_operator)
     time_s: float = 0.0
     history: list[float] = field(default_factory=list)
+    phases: dict[str, float] = field(default_factory=lambda: dict.fromkeys(PHASES, 0.0))   # s per phase
+
+
+# Where a Newton's time goes: the stress update and tangent at the quadrature points, the
+# assembly of the residual and the tangent matrix, the linear solve (factorisation included).
+PHASES = ("material", "assembly", "linear_solve")
+
+
+@contextlib.contextmanager
+def _timed(phases: dict[str, float], phase: str):
+    """Add the time the block takes to ``phases[phase]`` (s)."""
+    start = time.perf_counter()
+    try:
+        yield
+    finally:
+        phases[phase] += time.perf_counter() - start
 
 
 class Solid:
@@ -290,20 +309,26 @@ class Solid:
         if self._forms is None:
             self._compile()
         _, jacobian = self._forms
-        self.update_stress(with_tangent=True)
-        b = self._residual()
+        phases = dict.fromkeys(PHASES, 0.0)
+        timed = functools.partial(_timed, phases)
+        with timed("material"):
+            self.update_stress(with_tangent=True)
+        with timed("assembly"):
+            b = self._residual()
         norm = self._free_norm(b)
-        report = NewtonReport(False, 0, norm, max(norm, scale), history=[norm])
+        report = NewtonReport(False, 0, norm, max(norm, scale), history=[norm], phases=phases)
         tol = max(atol, rtol * report.reference)
         dx = self.u.vector.duplicate()
         overshot = False
         while norm > tol and report.iterations < max_iterations:
             A = self._matrix
-            A.zeroEntries()
-            fpetsc.assemble_matrix(A, jacobian, self.bcs)
-            A.assemble()
-            ksp = self._linear_solver(A)
-            ds = self._solve(ksp, b, dx)
+            with timed("assembly"):
+                A.zeroEntries()
+                fpetsc.assemble_matrix(A, jacobian, self.bcs)
+                A.assemble()
+            with timed("linear_solve"):
+                ksp = self._linear_solver(A)
+                ds = self._solve(ksp, b, dx)
             report.linear_iterations += ksp.getIterationNumber() if ksp.getType() == "gmres" else 0
             if ksp.getConvergedReason() < 0 or not np.all(np.isfinite(dx.array_r)) or not np.all(np.isfinite(ds)):
                 # A failed factorisation is not reused. Destroyed, not only dropped: a
@@ -324,8 +349,10 @@ class Solid:
                 if s0 is not None:
                     self.unknown.set(s0 - step * ds)
                 self.u.x.scatter_forward()
-                self.update_stress(with_tangent=False)
-                b_new = self._residual()
+                with timed("material"):
+                    self.update_stress(with_tangent=False)
+                with timed("assembly"):
+                    b_new = self._residual()
                 new = self._free_norm(b_new)
                 if np.isfinite(new) and new < norm:
                     break
@@ -343,7 +370,8 @@ class Solid:
             h = report.history
             if len(h) > stall + 2 and min(h[-stall:]) > 0.5 * min(h[1:-stall]):
                 break
-            self.update_stress(with_tangent=True)
+            with timed("material"):
+                self.update_stress(with_tangent=True)
         _destroy(b, dx)
         report.residual, report.converged = norm, bool(norm <= tol)
         report.time_s = time.perf_counter() - t0

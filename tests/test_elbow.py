@@ -99,6 +99,9 @@ def test_elbow_writes_what_a_forming_engineer_reads(elbow):
     assert results["bend_angle_deg"] == summary["bend_angle_deg"]
     assert 0 < results["min_thickness_ratio"] <= results["max_thickness_ratio"] < 2 and results["max_ovality"] >= 0
     assert 0 < results["wall_friction_mobilisation"] <= 1 + 1e-6   # the wall contacts' share of their Coulomb limit
+    phases = summary["fem_phases_s"]                # the FEM's time by Newton phase, the rest as "other"
+    assert all(phases[k] > 0 for k in ("material", "assembly", "linear_solve")) and phases["other"] >= 0
+    assert sum(phases.values()) == pytest.approx(summary["fem_time_s"])
     assert summary["model"]["material"] == "elastic" and summary["model"]["plasticity"] == "none"
     assert summary["model"]["die"].startswith("rigid analytic")
     assert summary["model"]["leading_plug"].startswith("3 mm")

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from orchestrator.studies.fem_benchmarks import STAINLESS as STEEL, one_d_return_map, strain_cycle
-from fem.material import State, Steel, tangent, update
+from fem.material import State, Steel, complex_step_tangent, elastic_tangent, tangent, update
 
 
 
@@ -67,6 +67,27 @@ def test_complex_step_tangent_matches_finite_differences(model):
         dF[k, l] = h
         fd = (update(STEEL, model, F + dF, state)[0] - update(STEEL, model, F - dF, state)[0]) / (2 * h)
         np.testing.assert_allclose(A[:, :, :, k, l], fd, rtol=1e-5, atol=1e-6 * STEEL.young)
+
+
+@pytest.mark.parametrize("model", ["linear_elastic", "elastic", "small_strain_j2", "finite_strain_j2"])
+@pytest.mark.parametrize("volumetric", [True, False])
+def test_the_closed_form_elastic_tangent_is_the_complex_step(model, volumetric):
+    """At points that stay elastic after a plastic history (C̄p⁻¹ ≠ I, εp ≠ 0), the closed
+    form equals the complex step of the stress update to round-off; and the tangent of a
+    mix of yielding and elastic points takes each from its own route."""
+    rng = np.random.default_rng(2)
+    strain = 0.004 * rng.standard_normal((40, 3, 3))
+    _, state = update(STEEL, model, np.eye(3) + strain, State.initial(40, model))
+    F = np.eye(3) + 1.5 * strain + 1e-4 * rng.standard_normal((40, 3, 3))
+    F[::2] = np.eye(3) + 0.9 * strain[::2]                # every other point unloads elastically
+    _, A, trial = tangent(STEEL, model, F, state, volumetric)
+    elastic = trial.eps_p == state.eps_p
+    assert elastic[::2].all() and (model in ("linear_elastic", "elastic") or not elastic[1::2].all())
+    reference = complex_step_tangent(STEEL, model, F, state, volumetric)
+    at = State(state.plastic[elastic], state.eps_p[elastic])
+    np.testing.assert_allclose(elastic_tangent(STEEL, model, F[elastic], at, volumetric), reference[elastic],
+                               rtol=0, atol=1e-12 * STEEL.young)
+    np.testing.assert_allclose(A, reference, rtol=0, atol=1e-12 * STEEL.young)
 
 
 def test_finite_strain_j2_is_objective():

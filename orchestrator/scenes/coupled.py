@@ -21,6 +21,7 @@ class Coupled:
     fem: Fem
     fem_time = 0.0
     fem_iterations = 0
+    fem_phases: dict[str, float] = {}    # s per Newton phase (fem.solid.PHASES), replaced, never mutated
 
     def open_tube(self, point=None):
         """The FEM tube of the case, new or as of the checkpoint ``point``, and its fields file."""
@@ -50,6 +51,8 @@ class Coupled:
         dt = time.perf_counter() - t0
         self.fem_time += dt
         self.fem_iterations += inc.newton_iterations
+        self.fem_phases = {k: self.fem_phases.get(k, 0.0) + sum(r.phases[k] for r in inc.reports)
+                           for k in inc.reports[0].phases} if inc.reports else self.fem_phases
         return {"newton_iterations": inc.newton_iterations, "cutbacks": inc.cutbacks, "time_s": dt}
 
     def record_tube(self, k: int, fem: dict):
@@ -88,13 +91,14 @@ class Coupled:
 
     def checkpoint_state(self) -> tuple[dict, dict[str, np.ndarray]]:
         values, arrays = super().checkpoint_state()
-        values.update(fem_time=self.fem_time, fem_iterations=self.fem_iterations)
+        values.update(fem_time=self.fem_time, fem_iterations=self.fem_iterations, fem_phases=self.fem_phases)
         arrays.update({f"fem.{k}": v for k, v in self.fem.checkpoint().items()})
         return values, arrays
 
     def restore_state(self, values: dict, arrays: dict[str, np.ndarray]):
         super().restore_state(values, arrays)
         self.fem_time, self.fem_iterations = values["fem_time"], values["fem_iterations"]
+        self.fem_phases = values["fem_phases"]
 
     def summary(self, status: str) -> dict:
         out = super().summary(status)
@@ -102,5 +106,6 @@ class Coupled:
         if fem is None:
             return out
         out["model"] = summary.coupled_model(self.case, out["model"], fem.modelled, fem.setup.model)
-        out.update(fem_dofs=fem.dofs, fem_time_s=self.fem_time, fem_newton_iterations=self.fem_iterations)
+        out.update(fem_dofs=fem.dofs, fem_time_s=self.fem_time, fem_newton_iterations=self.fem_iterations,
+                   fem_phases_s={**self.fem_phases, "other": self.fem_time - sum(self.fem_phases.values())})
         return out

@@ -39,6 +39,7 @@ def measure(name: str, iterations: int) -> dict:
     dofs = tube.solid.V.dofmap.index_map.size_global * 3
     return {"mesh": name, "ranks": comm.size, "dofs": dofs, "setup_s": setup_s,
             "newton_iterations": report.iterations, "time_per_iteration_s": report.time_s / max(report.iterations, 1),
+            "phase_per_iteration_s": {k: v / max(report.iterations, 1) for k, v in report.phases.items()},
             "residuals": report.history}
 
 
@@ -54,8 +55,9 @@ def main(argv=None) -> int:
         if comm.rank == 0:
             a.out.mkdir(parents=True, exist_ok=True)
             (a.out / f"{name}-np{comm.size}.json").write_text(json.dumps(r, indent=1))
+            phases = ", ".join(f"{k} {v:.2f}" for k, v in r["phase_per_iteration_s"].items())
             print(f"{name}: {r['dofs']} dofs on {r['ranks']} rank(s): {r['time_per_iteration_s']:.2f} s per Newton "
-                  f"iteration ({r['newton_iterations']} timed), setup {r['setup_s']:.1f} s", flush=True)
+                  f"iteration ({phases}; {r['newton_iterations']} timed), setup {r['setup_s']:.1f} s", flush=True)
     return 0
 
 
