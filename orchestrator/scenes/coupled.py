@@ -98,7 +98,7 @@ class Coupled:
     def restore_state(self, values: dict, arrays: dict[str, np.ndarray]):
         super().restore_state(values, arrays)
         self.fem_time, self.fem_iterations = values["fem_time"], values["fem_iterations"]
-        self.fem_phases = values["fem_phases"]
+        self.fem_phases = values.get("fem_phases", {})     # none in a checkpoint of an earlier version
 
     def summary(self, status: str) -> dict:
         out = super().summary(status)
