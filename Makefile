@@ -14,7 +14,7 @@ DEBIAN_PACKAGES = liggghts libliggghts-dev liggghts-doc python3-dolfinx python3-
 	python3-pytest-xdist
 STAMP = .cache/setup.stamp
 
-.PHONY: setup run test test-fast settle compress bulge compare-bulge elbow elbow-stiff elbow-paper compare-elbow elbow-small compare-half tradeoff tradeoff-elbow settle-mpi elbow-mpi mpi-small bench-accel extremes kn-sweep scheme-independence validate-fem limit-point-reference limit-point-options push-bend perf-fem clean
+.PHONY: setup run test test-fast settle compress bulge compare-bulge elbow elbow-stiff elbow-paper compare-elbow elbow-small compare-half tradeoff tradeoff-elbow settle-mpi elbow-mpi mpi-small bench-accel extremes kn-sweep scheme-independence relax-study validate-fem limit-point-reference limit-point-options push-bend perf-fem clean
 setup: $(STAMP)
 $(STAMP): Makefile
 	@missing=$$(for p in $(DEBIAN_PACKAGES); do dpkg-query -W -f='$${Status}\n' $$p 2>/dev/null \
@@ -134,6 +134,11 @@ kn-sweep: setup
 # move the forming force by <= 2 % and the ovality by <= 0.5 points, or the target fails (exit 1; ~30 min).
 scheme-independence: setup
 	$(PYTHON) -m orchestrator filler-study scheme
+
+# The filler at the Hertz stiffness relaxed five times against one still wall at each global drag: the
+# unbalanced ratio reached and how much the wall loads still change (runs/relax-study; about 10 min).
+relax-study: setup
+	$(PYTHON) -m orchestrator relax-study
 
 # The tube model against analytic solutions (fine meshes; the tests run coarser ones).
 validate-fem: setup

@@ -79,3 +79,26 @@ def test_an_unknown_run_label_is_refused_with_exit_2(tmp_path):
     r = cli("filler-study", "stiffness", "--only", "kn=3e9", "--out", tmp_path)
     assert r.returncode == 2 and "no run 'kn=3e9'" in r.stderr and "material" in r.stderr
     assert not any(tmp_path.iterdir())
+
+
+def test_the_relax_study_case_relaxes_exactly_its_steps_at_its_drag():
+    """relax-study's case: the material's stiffness, strong, one increment of the stroke,
+    and each relaxation exactly ``steps`` long (no tolerance ends it early) at the drag
+    counted per step."""
+    from orchestrator.studies.relaxation import case_with
+
+    case = parse_case(tomllib.loads(dump_case(case_with(BASE_CASE, "1e-3 /step", 1900, 2e-3))))
+    step = case.contact_model.timestep
+    assert case.coupling.scheme == "strong" and case.contact_model.kn == _case(filler.MATERIAL).contact_model.kn
+    assert (case.load.stroke, case.load.increments) == (2e-3, 1)
+    assert case.load.relax_time == case.dem.max_settle_time == pytest.approx(1900 * step, rel=1e-12)
+    assert case.contact_model.viscous * step == pytest.approx(1e-3, rel=1e-12)
+
+
+@pytest.mark.parametrize("args, message", [(["--drag", "2 /step"], "dem.viscous_damping = '2 /step': allowed at most 1"),
+                                           (["--steps", "0"], "--steps 0: must be at least 1"),
+                                           (["--stroke", "12"], "--stroke 12: allowed 0 < stroke < 10 mm")])
+def test_the_relax_study_refuses_bad_input_with_exit_2(tmp_path, args, message):
+    r = cli("relax-study", *args, "--out", tmp_path / "out")
+    assert r.returncode == 2 and message in r.stderr and "Traceback" not in r.stderr
+    assert not (tmp_path / "out").exists()

@@ -495,7 +495,8 @@ class ElbowScene(Coupled, FillerScene):
         values, arrays = super().checkpoint_state()
         values.update(plug_offset=self.plug_offset, follow_updates=self.follow_updates,
                       precompression=self.precompression, account=self.account.values(),
-                      limits_passed=self.limits_passed, interfaces=self.interfaces, column=self.column)
+                      limits_passed=self.limits_passed, interfaces=self.interfaces, column=self.column,
+                      secant=self.secant)
         arrays.update({f"walls.{f.name}": getattr(self.walls, f.name) for f in fields(WallContacts)})
         arrays["tangent"] = self.tangent
         return values, arrays
@@ -506,6 +507,7 @@ class ElbowScene(Coupled, FillerScene):
         self.precompression, self.account = values["precompression"], Account(**values["account"])
         self.limits_passed, self.interfaces = values["limits_passed"], values["interfaces"]
         self.column = tuple(values["column"])
+        self.secant = values.get("secant")        # the column's; a checkpoint of an earlier version has none
         self.walls = WallContacts(**{f.name: arrays[f"walls.{f.name}"] for f in fields(WallContacts)})
         self.tangent = arrays["tangent"]
 

@@ -7,4 +7,5 @@ SOLVER_STUDIES = {
     "validate-fem": ("orchestrator.studies.validate_fem", "the tube model against analytic solutions"),
     "perf-fem": ("orchestrator.studies.perf_fem", "time per Newton iteration of the tube (serial or mpirun)"),
     "push-bend": ("orchestrator.studies.push_bend", "the tube alone pushed into the die's bend"),
+    "relax-study": ("orchestrator.studies.relaxation", "the filler against a still wall at each global drag"),
 }
