@@ -299,7 +299,8 @@ class Case(BaseModel):
             raise ValueError(f"particles.diameter = {p.diameter * 1e3:g} mm: must be less than half the "
                              f"tube bore ({bore * 1e3:g} mm) for a packing")
         contact = ContactModel.from_sections(p, dem)
-        v["dem"] = dem = in_si(dem, contact.timestep, "max_settle_time", "viscous_damping")
+        v["dem"] = dem = in_si(dem, contact.timestep, "max_settle_time").copy(
+            update={"viscous_damping": contact.viscous})      # the contact model made it SI
         v["load"] = load = in_si(load, contact.timestep, "relax_time")
         dt_c = contact.critical_timestep
         if dem.timestep is not None and dem.timestep > dt_c:

@@ -24,6 +24,7 @@ import numpy as np
 from orchestrator import checkpoint
 from orchestrator.case import CaseError, dump_case, parse_case
 from orchestrator.output import write_json
+from orchestrator.stage import Stage
 from orchestrator.studies.extremes import BASE
 from orchestrator.studies.filler import MATERIAL, STRONG
 from orchestrator.studies.tradeoff import with_settings
@@ -41,16 +42,14 @@ def case_with(base: dict, drag: str | None, steps: int, stroke: float) -> dict:
     return with_settings(base, settings)
 
 
-def relaxations(folder: Path, data: dict, preload: Path, count: int, say=print) -> dict:
-    """From the checkpoint in ``preload``: the first increment's FEM solve, the balls
-    carried, ``count`` relaxations against that wall; per relaxation the ratio, the
-    change of the nodal wall loads, the steps and the filler's force on the tube wall."""
-    from orchestrator.stage import Stage
-
+def relaxations(folder: Path, case, preload: Path, count: int, say=print) -> tuple[list[dict], float]:
+    """From the checkpoint in ``preload``: the first increment's FEM solve of ``case``,
+    the balls carried, ``count`` relaxations against that wall; per relaxation the ratio,
+    the change of the nodal wall loads, the steps and the filler's force on the tube wall,
+    and the relaxations' time (s)."""
     if folder.exists():
         shutil.rmtree(folder)
     shutil.copytree(preload, folder)
-    case = parse_case(data)
     stage = Stage(case, BASE, folder)
     stage.resume(checkpoint.latest(folder))
     scene = stage.scene
@@ -71,8 +70,7 @@ def relaxations(folder: Path, data: dict, preload: Path, count: int, say=print) 
             + ("" if change is None else f", wall loads changed by {100 * change:.3g} %"))
         last = loads
     scene.close()
-    return {"relaxations": rows, "wall_force_N": rows[-1]["wall_force_N"], "timestep_s": scene.contact.timestep,
-            "relaxations_s": time.perf_counter() - t0}
+    return rows, time.perf_counter() - t0
 
 
 def main(argv=None) -> int:
@@ -91,31 +89,31 @@ def main(argv=None) -> int:
     base, stroke = tomllib.loads(BASE.read_text()), a.stroke * 1e-3
     cases = {}
     for drag in a.drag:
+        data = case_with(base, drag, a.steps, stroke)
         try:
-            cases[drag] = case_with(base, drag, a.steps, stroke)
-            parse_case(cases[drag])
+            cases[drag] = data, parse_case(data)
         except CaseError as e:            # the message names the field and its range
             ap.error(f"--drag {drag!r}: {'; '.join(e.messages)}")
     preload = a.out / "preload"
     if not (preload / "checkpoint").is_dir():
-        from orchestrator.stage import Stage
-
         print(f"preload: {preload}", flush=True)
         stage = Stage(parse_case(case_with(base, None, a.steps, stroke)), BASE, preload)
         stage.initialise()
         stage.scene.close()
     results = {"base": str(BASE), "steps": a.steps, "stroke_mm": a.stroke, "runs": []}
-    for drag, data in cases.items():
+    (a.out / "cases").mkdir(parents=True, exist_ok=True)
+    for drag, (data, case) in cases.items():
         print(f"drag {drag}:", flush=True)
-        row = {"drag": drag, **relaxations(a.out / drag.replace(" /", "-per-"), data, preload, a.relaxations)}
-        results["runs"].append(row)
-        (a.out / "cases").mkdir(exist_ok=True)
-        (a.out / "cases" / f"{drag.replace(' /', '-per-')}.toml").write_text(dump_case(data))
+        label = drag.replace(" /", "-per-")
+        rows, seconds = relaxations(a.out / label, case, preload, a.relaxations)
+        results["runs"].append({"drag": drag, "relaxations": rows, "timestep_s": case.contact_model.timestep,
+                                "relaxations_s": seconds})
+        (a.out / "cases" / f"{label}.toml").write_text(dump_case(data))
     print(f"{'drag':>14}  ratio at the end of each relaxation  (wall loads changed from the one before)")
     for r in results["runs"]:
         print(f"{r['drag']:>14}  " + "  ".join(
             f"{x['ratio']:.2g}" + ("" if x["load_change"] is None else f" ({100 * x['load_change']:.2g} %)")
-            for x in r["relaxations"]) + f"; wall force {r['wall_force_N']:.0f} N")
+            for x in r["relaxations"]) + f"; wall force {r['relaxations'][-1]['wall_force_N']:.0f} N")
     write_json(a.out / "results.json", results)
     print(f"wrote {a.out / 'results.json'}")
     return 0
