@@ -34,7 +34,8 @@ def write_json(path: Path, data: dict):
 # suffix; "1" is a ratio, "count" a number of things.
 UNITS = {"stroke": "m", "stroke_from": "m", "stroke_to": "m", "bin_centres": "m", "wall_pressure": "Pa",
          "piston_force": "N", "bottom_force": "N", "wall_axial_force": "N", "wall_normal_force": "N",
-         "friction_mobilisation": "1", "tube_punch_force": "N", "filler_punch_force": "N", "die_reaction": "N",
+         "friction_mobilisation": "1", "lateral_pressure_ratio": "1", "slid": "m", "wall_share": "1",
+         "janssen_share": "1", "tube_punch_force": "N", "filler_punch_force": "N", "die_reaction": "N",
          "leading_plug_force": "N", "foundation_force": "N",
          "wall_force": "N", "unbalanced_ratio": "1", "max_ovality": "1", "ovality": "1",
          "min_thickness_ratio": "1", "max_thickness_ratio": "1", "thickness_min": "1", "thickness_max": "1",

@@ -13,10 +13,13 @@ import matplotlib.pyplot as plt  # noqa: E402
 from orchestrator.output import increment_times, read_history  # noqa: E402
 
 
-def plot_compress(history: Path, png: Path):
-    """Piston force against stroke, and the wall pressure profile along the tube per increment."""
+def plot_compress(history: Path, png: Path, slide: bool = False):
+    """Piston force against stroke, the wall pressure profile along the tube per increment;
+    with ``slide``, the share of the piston force the wall carries while the bore slides
+    (history group "slide") against Janssen's at full mobilisation."""
     h = read_history(history)
-    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.2))
+    fig, axes = plt.subplots(1, 3 if slide else 2, figsize=(16 if slide else 11, 4.2))
+    a, b = axes[:2]
     stroke_mm = h["stroke"] * 1e3
     a.plot(stroke_mm, h["piston_force"], "o-", label="piston")
     a.plot(stroke_mm, h["bottom_force"], "s--", label="bottom cap")
@@ -29,6 +32,20 @@ def plot_compress(history: Path, png: Path):
           title="Wall pressure profile per increment")
     b.legend(title="stroke", fontsize=8)
     b.grid(alpha=0.3)
+    if slide:
+        s, c = read_history(history, "slide"), axes[2]
+        slid = np.r_[0.0, s["slid"]] * 1e3
+        c.plot(slid, 100 * np.r_[-h["wall_axial_force"][-1] / h["piston_force"][-1], s["wall_share"]], "o-",
+               label="wall's share of the piston force")
+        c.plot(slid[1:], 100 * s["janssen_share"], "k--", label="Janssen, full mobilisation")
+        c.set(xlabel="bore slid along the pressed filler (mm)", ylabel="share of the piston force (%)",
+              title="The bore sliding past the column")
+        c.legend(fontsize=8, loc="lower right")
+        c.grid(alpha=0.3)
+        m = c.twinx()
+        m.plot(slid, 100 * np.r_[h["friction_mobilisation"][-1], s["friction_mobilisation"]], "s:", color="tab:orange")
+        m.set_ylabel("wall friction mobilised (%, squares)", color="tab:orange")
+        m.set_ylim(0, 105)
     fig.tight_layout()
     fig.savefig(png, dpi=110)
     plt.close(fig)

@@ -44,7 +44,16 @@ def dem_model(case, contact) -> dict:
         "timestep_s": contact.timestep,
         "critical_timestep_s": contact.critical_timestep,
         "viscous_drag_per_s": contact.viscous,
+        **({"loading": compress_loading(case.load)} if case.scene == "compress" else {}),
     }
+
+
+def compress_loading(load) -> str:
+    """How the compress scene loads its filler, in words."""
+    moves = (f"the piston moves {load.stroke * 1e3:g} mm in {load.increments} moves at {load.piston_speed:g} m/s, "
+             f"each held {load.relax_time * 1e3:g} ms or to the relaxation tolerance")
+    return moves + (f"; then the bore slides {load.slide * 1e3:g} mm along the pressed filler at the piston's "
+                    "speed, the caps still (the friction of a steadily pushed column)" if load.slide > 0 else "")
 
 
 def accelerator_stages(stages: list[dict], settings: dict, mode: str, write_history: bool) -> dict:

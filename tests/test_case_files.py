@@ -59,6 +59,8 @@ BAD = {
     "no stiffness": (no_stiffness, "kn"),
     "stroke longer than half the tube": (edit("load", "stroke", "10 mm"), "load.stroke"),
     "zero increments": (edit("load", "increments", 0), "load.increments"),
+    "slide longer than the box allows": (edit("load", "slide", "3 mm"), "load.slide"),
+    "slide of a coupled scene's tube": (lambda d: d.update(scene="bulge"), "load.slide"),
     "friction not a number": (edit("particles", "wall_friction", "high"), "particles.wall_friction"),
     "too few wall segments": (edit("tube", "wall_segments", 3), "tube.wall_segments"),
     "eq3.1 without friction": (lambda d: (d["particles"].update(friction=0.0, wall_friction=0.0),

@@ -78,7 +78,8 @@ def compress_runs(tmp_path_factory):
     d = tmp_path_factory.mktemp("compress")
     data = copy.deepcopy(SMALL_CASE)
     data["scene"] = "compress"
-    data["load"] = {"stroke": "0.1 mm", "increments": 1, "piston_speed": "0.1 m/s", "relax_time": "0.5 ms"}
+    data["load"] = {"stroke": "0.1 mm", "increments": 1, "piston_speed": "0.1 m/s", "relax_time": "0.5 ms",
+                    "slide": "1 mm"}
     outs = {}
     for mode in ("off", "eq3.2"):
         data["accelerator"] = {"mode": mode, "tolerance": 1e-3, "window": 40}
@@ -116,6 +117,25 @@ def test_the_wall_friction_carries_at_most_its_coulomb_limit(compress_runs):
         assert np.all(h["wall_normal_force"] > 0)
         s = json.loads((out / "summary.json").read_text())
         assert s["results"]["wall_friction_mobilisation"] == pytest.approx(m[-1])
+
+
+def test_a_column_the_bore_slides_past_passes_janssens_share_to_the_wall(compress_runs):
+    """While the bore slides along the pressed column (load.slide), its friction is fully
+    mobilised and the wall carries Janssen's share of the piston force, 1 − exp(−4 μ_w K
+    L / D), with the column's own lateral pressure ratio K (3 %); the sliding column's ends
+    and wall balance (2 % of the piston force)."""
+    from orchestrator.output import read_history
+
+    out = compress_runs["off"]
+    slide = json.loads((out / "summary.json").read_text())["results"]["slide"]
+    assert slide["slide_m"] == pytest.approx(1e-3, rel=0.01)
+    assert slide["wall_friction_mobilisation"] >= 0.95
+    assert slide["wall_share"] == pytest.approx(slide["janssen_share"], rel=0.03)
+    h = read_history(out / "history.h5", "slide")
+    assert h["piston_force"][-1] - h["bottom_force"][-1] == pytest.approx(-h["wall_axial_force"][-1],
+                                                                          abs=0.02 * h["piston_force"][-1])
+    before = read_history(out / "history.h5")["friction_mobilisation"][-1]
+    assert before < 0.8, before          # after the piston's hold the column had sprung back
 
 
 def test_compare_plots_the_runs_side_by_side(compress_runs, tmp_path):

@@ -28,6 +28,9 @@ ELEMENT_ASPECT = 10.0
 # the nodal loads average many contacts; below 1/8 a contact is a point load on a patch of
 # elements far finer than the ball. The shipped cases lie within 0.2 to 1.9.
 ELEMENT_PER_BALL = (0.125, 4.0)
+# compress: the longest slide of the bore along the pressed filler, in ball diameters. The
+# bore's mesh then starts that far below the bottom cap, within LIGGGHTS' box (2 diameters).
+SLIDE_PER_DIAMETER = 1.5
 
 
 def default_along(tube: "Tube", fem: "Fem") -> int:
@@ -175,6 +178,7 @@ class Load(Section):
                                                                    "fraction of the ball diameter")
     follow_steps: int = Field(50, ge=1, le=1_000_000, description="elbow: LIGGGHTS steps after each wall update")
     filler_pressure: float = Q("Pa", 0.0, ge=0, le=1e9)   # elbow: the punch face pre-compresses the filler to this
+    slide: float = Q("m", 0.0, ge=0)   # compress: after the stroke the bore slides this far along the pressed filler
     max_cutbacks: int = Field(4, ge=0, le=20, description="coupled scenes: halvings of a diverging increment "
                                                           "in a row before the run stops")
 
@@ -363,6 +367,15 @@ class Case(BaseModel):
             raise ValueError(f"tube.bore = \"smooth\": for the rigid tube of settle and compress, frictionless "
                              f"(particles.wall_friction = 0), not the {v['scene']} scene with wall_friction = "
                              f"{p.wall_friction:g}")
+        if load.slide > 0:
+            most = SLIDE_PER_DIAMETER * p.diameter
+            if v["scene"] != "compress" or tube.bore != "faceted":
+                raise ValueError(f"load.slide = {load.slide * 1e3:g} mm: for the compress scene's faceted bore, "
+                                 f"not the {v['scene']} scene with tube.bore = \"{tube.bore}\"; use slide = 0")
+            if load.slide > most:
+                raise ValueError(f"load.slide = {load.slide * 1e3:g} mm: allowed 0 to {most * 1e3:.3g} mm "
+                                 f"({SLIDE_PER_DIAMETER:g} × particles.diameter: the bore's mesh, that much longer, "
+                                 "stays in LIGGGHTS' box)")
         if v["scene"] != "elbow" and tube.bend_angle > 0:
             raise ValueError(f"tube.bend_angle > 0: the {v['scene']} scene needs a straight tube (bend_angle = 0)")
         return v

@@ -82,7 +82,7 @@ def case_for(packing: str, bore: str, damping: float = 0.5, viscous: float = 300
     length = n * math.pi * d ** 3 / 6 / (base.particles.fill_fraction * math.pi * bore_radius ** 2)
     data = copy.deepcopy(data)
     data["tube"].update(straight_length=f"{length * 1e3:.4f} mm", bore=bore)
-    data["load"]["stroke"] = f"{0.1 * length * 1e3:.4f} mm"      # unused: the bench loads the packing itself
+    data["load"].update(stroke=f"{0.1 * length * 1e3:.4f} mm", slide="0 mm")   # unused: the bench loads it itself
     data["dem"].update(damping=damping, viscous_damping=viscous, gravity="0 m/s^2")   # as the elbow cases
     data["accelerator"] = {"mode": mode, "tolerance": tolerance, "check_every": CHECK_EVERY}
     return data
