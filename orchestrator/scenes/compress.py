@@ -1,5 +1,5 @@
 """The ``settle`` and ``compress`` scenes: balls in a rigid straight tube, pushed (compress)
-by a piston. The tube axis is x, gravity acts along −x, the bottom cap is at x = 0 and
+by a piston, then (load.slide) the bore slid along past the pressed column. The tube axis is x, gravity acts along −x, the bottom cap is at x = 0 and
 the piston starts at x = straight_length. Units: SI."""
 from __future__ import annotations
 
