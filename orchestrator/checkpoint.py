@@ -149,12 +149,13 @@ def _flat(data: dict, prefix: str = "") -> dict:
     return out
 
 
-def changes(saved: dict, case: dict) -> list[str]:
+def changes(saved: dict, case: dict, defaults: dict | None = None) -> list[str]:
     """Keys (section.key) in which the case ``case`` differs from the checkpoint's
-    ``saved``, outside SAFE_SECTIONS."""
-    a, b = _flat(saved), _flat(case)
+    ``saved``, outside SAFE_SECTIONS. A key ``saved`` lacks (a setting added to the tool
+    since) stands for its value in ``defaults`` (orchestrator.case.default_settings)."""
+    a, b, d = _flat(saved), _flat(case), _flat(defaults or {})
     return sorted(k for k in set(a) | set(b)
-                  if a.get(k) != b.get(k) and k.split(".")[0] not in SAFE_SECTIONS)
+                  if a.get(k, d.get(k)) != b.get(k) and k.split(".")[0] not in SAFE_SECTIONS)
 
 
 def restore_outputs(point: Point, run: Path, names: list[str]):

@@ -12,7 +12,7 @@ import os
 import sys
 from pathlib import Path
 
-from orchestrator.case import CaseError, load_case
+from orchestrator.case import CaseError, default_settings, load_case
 from orchestrator.studies import SOLVER_STUDIES
 from orchestrator.supervisor import (EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, WORKER_BUG, SolverError,
                                      mpi_rank, run_worker)
@@ -125,7 +125,7 @@ def _check_resume(case_path: Path, out: Path) -> int:
     except checkpoint.CheckpointError as e:
         _report(str(e))
         return EXIT_BAD_INPUT
-    changed = checkpoint.changes(point.case, json.loads(case.json()))
+    changed = checkpoint.changes(point.case, json.loads(case.json()), default_settings())
     if changed:
         _report(f"--resume: {case_path} differs from the case of the checkpoint in {point.folder} in: "
                 f"{', '.join(changed)} (a resumed run may change only "

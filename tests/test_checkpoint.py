@@ -137,6 +137,19 @@ def test_resume_refuses_a_changed_case(short_case, tmp_path):
     assert checkpoint.changes(point.case, json.loads(load_case(tmp_path / "output-only.toml").json())) == []
 
 
+def test_a_setting_added_since_the_checkpoint_is_unchanged_at_its_default():
+    """A checkpoint written before a setting existed (load.slide here) resumes with a case
+    that holds the setting's default, and is refused with any other value."""
+    from orchestrator.case import default_settings
+
+    saved = {"load": {"stroke": 0.006}, "dem": {"seed": 1}}
+    case = {"load": {"stroke": 0.006, "slide": default_settings()["load"]["slide"]}, "dem": {"seed": 1}}
+    assert checkpoint.changes(saved, case, default_settings()) == []
+    case["load"]["slide"] = 1e-3
+    assert checkpoint.changes(saved, case, default_settings()) == ["load.slide"]
+    assert checkpoint.changes(saved, {"load": {"stroke": 0.006}, "dem": {"seed": 2}}, default_settings()) == ["dem.seed"]
+
+
 @pytest.mark.parametrize("damage", ["none", "truncated", "foreign", "no-restart"])
 def test_resume_refuses_a_missing_or_damaged_checkpoint(short_case, tmp_path, damage):
     import shutil

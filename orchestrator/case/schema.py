@@ -4,6 +4,7 @@ from them. Quantities are read by :mod:`orchestrator.case.quantities`, files by
 :mod:`orchestrator.case.files`."""
 from __future__ import annotations
 
+import json
 import math
 import os
 from typing import Literal, Optional, Union
@@ -442,3 +443,10 @@ def _particle_count(v: dict) -> int:
     volume = math.pi * tube.bore_radius ** 2 * tube.straight_length / halves
     n = max(1, round(p.fill_fraction * volume / (math.pi * p.diameter ** 3 / 6)))
     return 2 * n if mirrored else n
+
+
+def default_settings() -> dict:
+    """The defaults of the case's sections that have them (section → key → value, SI, as
+    in a case's JSON): what a setting absent from an older case record stands for."""
+    return {name: json.loads(field.default.json()) for name, field in Case.__fields__.items()
+            if isinstance(field.default, BaseModel)}
