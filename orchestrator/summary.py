@@ -51,7 +51,8 @@ def dem_model(case, contact) -> dict:
 def compress_loading(load) -> str:
     """How the compress scene loads its filler, in words."""
     moves = (f"the piston moves {load.stroke * 1e3:g} mm in {load.increments} moves at {load.piston_speed:g} m/s, "
-             f"each held {load.relax_time * 1e3:g} ms or to the relaxation tolerance")
+             f"each relaxed at least {load.relax_time * 1e3:g} ms, then to the relaxation tolerance or "
+             "dem.max_settle_time")
     return moves + (f"; then the bore slides {load.slide * 1e3:g} mm along the pressed filler at the piston's "
                     "speed, the caps still (the friction of a steadily pushed column)" if load.slide > 0 else "")
 

@@ -1,6 +1,7 @@
 """The ``settle`` and ``compress`` scenes: balls in a rigid straight tube, pushed (compress)
-by a piston, then (load.slide) the bore slid along past the pressed column. The tube axis is x, gravity acts along −x, the bottom cap is at x = 0 and
-the piston starts at x = straight_length. Units: SI."""
+by a piston, then (load.slide) the bore slid along past the pressed column. The tube axis
+is x, gravity acts along −x, the bottom cap is at x = 0 and the piston starts at
+x = straight_length. Units: SI."""
 from __future__ import annotations
 
 import math
@@ -95,7 +96,7 @@ class CompressScene(FillerScene):
         self.move_piston(stroke - self.progress.stroke)
         state = self.relax(f"increment {k} (stroke {stroke * 1e3:.4g} mm)")
         self.record(stroke, state)
-        if self.case.load.slide > 0 and stroke >= self.case.load.stroke * (1 - 1e-9):
+        if self.case.load.slide > 0 and stroke == self.case.load.stroke:     # the stage ends on it exactly
             self.slide_bore(stroke)
         return state
 
@@ -108,11 +109,11 @@ class CompressScene(FillerScene):
         steps = max(1, round(load.slide / (SLIDE_SAMPLES * load.piston_speed * dt)))
         for j in range(1, SLIDE_SAMPLES + 1):
             self.dem.translate_wall("tube", load.piston_speed, steps)
-            row = self.column(stroke, self.measure()["walls"])
+            row = self.column(stroke, self.dem.contacts()[1])
             share = janssen_share(self.case.particles.wall_friction, row["lateral_pressure_ratio"],
                                   self.case.tube.straight_length - stroke, 2 * self.case.tube.bore_radius)
-            row.update(slid=j * steps * load.piston_speed * dt, wall_share=-row["wall_axial_force"] / row["piston_force"],
-                       janssen_share=share)
+            row.update(slid=j * steps * load.piston_speed * dt, janssen_share=share,
+                       wall_share=-row["wall_axial_force"] / row["piston_force"])
             self.say(f"  slide {row['slid'] * 1e3:.3g} mm: piston force {row['piston_force']:.4g} N, the wall "
                      f"carries {100 * row['wall_share']:.3g} % of it (Janssen {100 * share:.3g} %), friction "
                      f"mobilised {100 * row['friction_mobilisation']:.3g} %")
