@@ -14,7 +14,7 @@ DEBIAN_PACKAGES = liggghts libliggghts-dev liggghts-doc python3-dolfinx python3-
 	python3-pytest-xdist
 STAMP = .cache/setup.stamp
 
-.PHONY: setup run test test-fast settle compress bulge compare-bulge elbow elbow-stiff elbow-paper compare-elbow elbow-small compare-half tradeoff tradeoff-elbow settle-mpi elbow-mpi mpi-small bench-accel extremes kn-sweep scheme-independence relax-study validate-fem limit-point-reference limit-point-options push-bend perf-fem clean
+.PHONY: setup run test test-fast settle compress bulge compare-bulge elbow elbow-stiff elbow-paper compare-elbow compare-elbow-short elbow-small compare-half tradeoff tradeoff-elbow settle-mpi elbow-mpi mpi-small bench-accel extremes kn-sweep scheme-independence relax-study validate-fem limit-point-reference limit-point-options push-bend perf-fem clean
 setup: $(STAMP)
 $(STAMP): Makefile
 	@missing=$$(for p in $(DEBIAN_PACKAGES); do dpkg-query -W -f='$${Status}\n' $$p 2>/dev/null \
@@ -55,24 +55,32 @@ elbow-paper: setup
 
 # A case with the accelerator off, eq. 3.2 and eq. 3.1 (case variants and runs in runs/compare-$(1)/),
 # the three side by side at once, so that each sees the same load of this shared machine
-# (cpu_time_s in each summary: the cost of the run itself). Output in runs/compare-$(1)/<mode>.out.
+# (cpu_time_s in each summary: the cost of the run itself). The accelerator relaxes to the case's
+# dem.settle_tolerance, as the run without it does. Output in runs/compare-$(1)/<mode>.out.
 COMPARE_MODES = off eq3.2 eq3.1
 define compare_modes
 	mkdir -p runs/compare-$(1)
-	pids=; for m in $(COMPARE_MODES); do \
-	  sed 's/^\[output\]/[accelerator]\nmode = "'$$m'"\n\n[output]/' cases/$(1).toml > runs/compare-$(1)/$(1)-$$m.toml || exit 1; \
+	tol=$$(sed -n 's/^settle_tolerance *= *\([0-9.e+-]*\).*/\1/p' cases/$(1).toml); \
+	pids=; for m in $(2); do \
+	  sed 's/^\[output\]/[accelerator]\nmode = "'$$m'"\ntolerance = '$${tol:-1e-4}'\n\n[output]/' cases/$(1).toml > runs/compare-$(1)/$(1)-$$m.toml || exit 1; \
 	  $(PYTHON) -m orchestrator run runs/compare-$(1)/$(1)-$$m.toml --out runs/compare-$(1)/$$m \
 	    > runs/compare-$(1)/$$m.out 2>&1 & pids="$$pids $$!"; \
 	done; \
-	echo "compare-$(1): $(COMPARE_MODES) running side by side (progress: tail -f runs/compare-$(1)/<mode>.out)"; \
+	echo "compare-$(1): $(2) running side by side (progress: tail -f runs/compare-$(1)/<mode>.out)"; \
 	failed=0; for p in $$pids; do wait $$p || failed=1; done; \
-	tail -n 3 $(addprefix runs/compare-$(1)/,$(addsuffix .out,$(COMPARE_MODES))); exit $$failed
+	tail -n 3 $(addprefix runs/compare-$(1)/,$(addsuffix .out,$(2))); exit $$failed
 endef
 
 # elbow in the three modes, side by side, with the Table-1-style runs/compare-elbow/table.json.
 compare-elbow: setup
-	$(call compare_modes,elbow)
+	$(call compare_modes,elbow,$(COMPARE_MODES))
 	$(PYTHON) -m orchestrator compare $(addprefix runs/compare-elbow/,$(COMPARE_MODES)) --out runs/compare-elbow/compare.png --table runs/compare-elbow/table.json
+
+# The elbow's first 6 mm as shipped (Hertz filler, strong coupling), accelerator off and eq. 3.1
+# side by side (about 7 minutes), with runs/compare-elbow-short/table.json.
+compare-elbow-short: setup
+	$(call compare_modes,elbow-short,off eq3.1)
+	$(PYTHON) -m orchestrator compare $(addprefix runs/compare-elbow-short/,off eq3.1) --out runs/compare-elbow-short/compare.png --table runs/compare-elbow-short/table.json
 
 # The short elbow (cases/elbow-small.toml, half model, about 3 minutes).
 elbow-small: setup
@@ -87,7 +95,7 @@ compare-half: setup
 	$(PYTHON) -m orchestrator compare runs/compare-half/full runs/compare-half/half --out runs/compare-half/compare.png
 
 compare-bulge: setup
-	$(call compare_modes,bulge)
+	$(call compare_modes,bulge,$(COMPARE_MODES))
 	$(PYTHON) -m orchestrator compare $(addprefix runs/compare-bulge/,$(COMPARE_MODES)) --out runs/compare-bulge/compare.png
 
 # Speed against accuracy: settings varied one at a time around the finest, table.json and tradeoff.png.

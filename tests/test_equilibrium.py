@@ -3,6 +3,8 @@
 No solver is involved: networks are built from arrays. Units SI."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 import scipy.sparse as sp
@@ -10,7 +12,7 @@ import scipy.sparse.linalg as spla
 from scipy.optimize import minimize
 
 from orchestrator.accelerator.equilibrium import EquilibriumError, Settings, potential, solve
-from orchestrator.accelerator.network import network_from_contacts
+from orchestrator.accelerator.network import Network, network_from_contacts
 
 KN, R, D0 = 1e5, 1e-3, 1e-6
 
@@ -269,6 +271,29 @@ def test_a_push_on_a_known_network_is_the_direct_solution():
     k = (b.T @ sp.diags(net.kn) @ b).tocsc()
     np.testing.assert_allclose(sol.du.ravel(), spla.spsolve(k, force.ravel()), rtol=1e-9, atol=1e-15)
     assert sol.newton_iterations == 1 and sol.factorisations == 1 and sol.symbolic == 1
+
+
+def elbow_bed() -> tuple[Network, np.ndarray]:
+    """The frictional filler of the coupled elbow (cases/elbow-small.toml at the Hertz
+    stiffness, 1,945 balls, μ 0.05) as the accelerator pulled it after a wall change: its
+    contacts and near contacts, and LIGGGHTS' unbalanced forces (n, 3) N."""
+    d = np.load(Path(__file__).parent / "data" / "elbow_bed.npz")
+    fields = {k: d[k] for k in d.files if k != "force"}
+    fields.update(a=fields["a"].astype(np.int64), b=fields["b"].astype(np.int64))
+    return Network(**fields), d["force"]
+
+
+def test_a_newton_step_on_a_bed_with_floppy_modes_descends():
+    """At coordination 5.3 (< 6) the bed's normal springs alone have floppy modes that no
+    hold catches, and the sparse Cholesky told the matrix is SPD meets a near-zero pivot
+    without an error. The step must still solve its (regularised) system, so that the
+    potential falls: a step that solved nothing left the line search stuck at zero
+    (status "line_search_failed", no ball moved)."""
+    net, force = elbow_bed()
+    sol = solve(net, force, settings=Settings(geometric=False, max_newton=1))
+    assert sol.status != "line_search_failed"
+    assert np.abs(sol.du).max() > 0
+    assert potential(net, force.ravel(), sol.du.ravel()) < potential(net, force.ravel(), np.zeros(3 * net.n))
 
 
 def test_one_symbolic_analysis_per_pattern():

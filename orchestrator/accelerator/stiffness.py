@@ -20,6 +20,7 @@ from orchestrator.accelerator.network import Network, skew
 
 CG_MAX_ITERATIONS = 5000
 REGULARISATION = 1e-9    # of the mean diagonal: added where a factorisation finds the matrix singular
+SOLVE_RESIDUAL = 1e-6    # a direct solve leaving more than this share of |r| in |H dx − r| met a zero pivot
 
 
 class Mechanism(Exception):
@@ -95,6 +96,7 @@ class LinearSolver:
         self.factor_time = 0.0
         self.memory_mb = 0            # MUMPS' memory for the factorisation (INFOG(22), MB)
         self.data = None
+        self.is_regularised = False   # the values last factorised carry REGULARISATION
         if kind == "cg":
             return
         from petsc4py import PETSc
@@ -131,15 +133,26 @@ class LinearSolver:
             self.data = data
             try:
                 self._factor(self._regularised(data) if singular else data)
-                return self.solve(r)
+                self.is_regularised = singular
             except Mechanism:
                 if singular:
                     raise
-                self.regularised += 1
-                if self.kind != "cg":
-                    self._new_factor()
-                self._factor(self._regularised(data))
-        return self.solve(r)
+                self._regularise()
+        try:
+            return self.solve(r)
+        except Mechanism:
+            if self.is_regularised:
+                raise
+            self._regularise()
+            return self.solve(r)
+
+    def _regularise(self):
+        """The present values factorised again with REGULARISATION on the diagonal."""
+        self.regularised += 1
+        if self.kind != "cg":
+            self._new_factor()
+        self._factor(self._regularised(self.data))
+        self.is_regularised = True
 
     def _regularised(self, data: np.ndarray) -> np.ndarray:
         out = data.copy()
@@ -180,6 +193,12 @@ class LinearSolver:
             dx = self.x.array.copy()
         if not np.all(np.isfinite(dx)):
             raise Mechanism("the stiffness matrix is numerically singular")
+        # A Cholesky told the matrix is SPD meets a (near) zero pivot without an error
+        # and returns a step that solves nothing (a bed with a floppy mode no hold caught)
+        residual = self.pattern.matrix(self.matrix_data) @ dx - r
+        if np.linalg.norm(residual) > SOLVE_RESIDUAL * np.linalg.norm(r):
+            raise Mechanism("the stiffness matrix is numerically singular (the solve's residual is "
+                            f"{np.linalg.norm(residual) / np.linalg.norm(r):.2g} of its load)")
         return dx
 
     def _cg(self, h: sp.csr_matrix, r: np.ndarray) -> np.ndarray:
