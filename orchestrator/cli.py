@@ -175,7 +175,7 @@ def _warnings(out: Path):
         summary = json.loads(path.read_text())
     except ValueError:
         return
-    for part in ("relaxation", "interface"):
+    for part in ("relaxation", "interface", "fem_resolution"):
         warning = (summary.get(part) or {}).get("warning")
         if warning:
             _report(f"warning: {warning}")

@@ -63,6 +63,7 @@ def accelerator_stages(stages: list[dict], settings: dict, mode: str, write_hist
     history = mode if mode == "eq3.2" or write_history else "frozen"
     return {"total": len(stages), "solves": len(solves),
             "solves_kept": sum(not r["reverted"] for r in solves),
+            "pushes_skipped": sum(r["kind"] == "skipped" for r in stages),
             "solve_time_s": sum(r["solve_time_s"] for r in solves),
             "newton_iterations": sum(r["newton_iterations"] for r in solves),
             "settings": settings, "tangential_history": TANGENTIAL_HISTORY[history]}

@@ -138,3 +138,21 @@ def test_a_push_per_load_change_then_damped_dynamics(frictionless_box):
         ratio = acc.measure()[0]
     assert result["steps"] < steps, (result["steps"], steps)
     box.dem.set_positions(x0)
+
+
+def test_pushes_the_network_cannot_make_are_skipped_then_retried(tmp_path):
+    """A loose packing still falling under gravity, relaxed 20 times by a few steps with
+    a tolerance it cannot reach: each relaxation would push, and no push can be made (the
+    falling packing is a mechanism). After GIVE_UP such pushes in a row the relaxations
+    skip theirs (stages of kind skipped), RETRY of them, then one push is tried again."""
+    from orchestrator.accelerator.relax import GIVE_UP, RETRY
+
+    box = random_box(tmp_path, 100, 8e-3, R, grow=1.0, gravity=9.81)
+    acc = box.accelerator("eq3.2", tolerance=1e-12, check_every=5, push_newton=1)
+    for _ in range(20):
+        acc.relax(max_steps=5)
+    kinds = [("made" if not s["reverted"] else "unmade") if s["kind"] == "solve" else s["kind"]
+             for s in acc.stages if s["kind"] != "dynamics"]
+    expected = ["unmade"] * GIVE_UP + ["skipped"] * RETRY + ["unmade"]
+    assert kinds == (expected + ["skipped"] * 20)[:20], kinds
+    box.dem.lmp.close()

@@ -6,7 +6,7 @@ import tomllib
 
 import pytest
 
-from orchestrator.case import load_case, parse_case, quantity
+from orchestrator.case import load_case, parse_case, quantity, softening_resolution
 from tests.conftest import ROOT, cli, write_case
 
 BASE = tomllib.loads((ROOT / "cases" / "compress.toml").read_text())
@@ -174,3 +174,17 @@ def test_the_fem_element_reaches_the_tube():
     data["fem"]["element"] = "selective"
     setup = tube_setup(parse_case(data))
     assert setup.element == "selective" and ELEMENTS[setup.element][1] == 2
+
+
+def test_an_elbow_too_coarse_for_the_softening_branch_is_warned_naming_fem_along():
+    """The default elbow (36 elements along 110 mm, full integration) is far coarser than
+    the tube past its limit point needs (0.61 mm, 1/6 of the wrinkle half-wavelength
+    1.728 √(r t) = 3.65 mm at D 30, t 0.3): a warning naming fem.along and fem.element
+    with the along that would do; none at that along with selective integration."""
+    data = tomllib.loads((ROOT / "cases" / "elbow.toml").read_text())
+    coarse = softening_resolution(parse_case(data))
+    assert abs(coarse["half_wavelength_mm"] - 3.647) < 1e-3 and abs(coarse["limit_mm"] - 0.608) < 1e-3
+    assert "fem.along = 36" in coarse["warning"] and "fem.along ≥ 181" in coarse["warning"]
+    data["fem"].update(along=181, element="selective")
+    fine = softening_resolution(parse_case(data))
+    assert fine["warning"] is None and fine["element_along_mm"] <= fine["limit_mm"]

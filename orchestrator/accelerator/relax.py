@@ -9,7 +9,9 @@ Two ways to relax (:meth:`Accelerator.relax`), by ``trigger``:
   network solve is the coarse correction that carries the load change through the whole
   packing at once; the dynamics are the smoother that removes what the linear network
   got wrong (contacts made or lost, the near-floppy modes). The ratio is checked every
-  ``check_every`` steps.
+  ``check_every`` steps. Where GIVE_UP pushes in a row were not made (a flowing
+  frictional bed, which the network does not model), the next RETRY relaxations skip
+  theirs (a stage of kind ``skipped``), then one is tried again.
 - ``"paper"``: the paper's trigger. LIGGGHTS dynamics until the contact network stops
   changing (no contact created or broken over ``window`` steps, compared every
   ``window / CHECKS`` steps; ``trigger_fraction`` > 0 tolerates that share of the
@@ -61,6 +63,8 @@ NEAR_SKIN = 0.1       # open pairs closer than this·R join the network, so the 
 MAX_STEP = 0.1        # a ball the solve would move more than this·R in a Newton step is held
 PROGRESS = 0.1        # a push whose solve did not converge is made if it cut the model's ratio by this
 WORSE = 3.0           # a push per load change is kept unless LIGGGHTS' ratio after it is this much higher
+GIVE_UP = 3           # push: after this many pushes in a row not made, the relaxations skip theirs ...
+RETRY = 10            # ... until this many have skipped it; then one is tried again
 # Every stage row has these fields (a dynamics check leaves the solver's at their defaults).
 STAGE_FIELDS = {"kind": "", "status": "", "message": "", "steps": 0, "contacts": 0,
                 "ratio_before": NAN, "ratio_after": NAN, "ratio_pushed": NAN, "network_changed": False,
@@ -305,12 +309,17 @@ class Accelerator:
         s = self.settings
         steps, start = 0, time.perf_counter()
         ratio, _ = self.measure()
-        if ratio > s.tolerance:
+        if ratio > s.tolerance and self.skips_push():
+            self._stage({"kind": "skipped", "ratio_before": ratio, "ratio_after": ratio}, time.perf_counter())
+        elif ratio > s.tolerance:
             row, _ = self.solve_once()
             ratio = row["ratio_after"]
             self.say(f"{label}: {s.mode} push: ratio {row['ratio_before']:.3e} -> {ratio:.3e}, "
                      f"{row['newton_iterations']} Newton steps, {row['factorisations']} factorisations, "
                      f"{row['solve_time_s']:.2f} s, {row['status']}")
+            if self.skips_push():
+                self.say(f"{label}: {GIVE_UP} {s.mode} pushes in a row not made (the network is no model of this "
+                         f"packing): the next {RETRY} relaxations are LIGGGHTS dynamics only, then one push is tried")
         while ratio > s.tolerance and steps < max_steps and time.perf_counter() - start < max_time:
             t = time.perf_counter()
             chunk = min(s.check_every, max_steps - steps)
@@ -320,6 +329,22 @@ class Accelerator:
             self._stage({"kind": "dynamics", "steps": chunk, "ratio_after": ratio, "contacts": len(self.last[0])
                          + len(self.last[1])}, t)
         return {"ratio": ratio, "converged": ratio <= s.tolerance, "steps": steps}
+
+    def skips_push(self) -> bool:
+        """Whether the next relaxation skips its push: the last GIVE_UP pushes were not made
+        (or undone) and fewer than RETRY relaxations have skipped one since (read from
+        :attr:`stages`, so a resumed run goes on as it was)."""
+        unmade = skipped = 0
+        for row in reversed(self.stages):
+            if row["kind"] == "skipped" and not unmade:
+                skipped += 1
+            elif row["kind"] == "solve":
+                if not row["reverted"]:
+                    break
+                unmade += 1
+                if unmade == GIVE_UP:
+                    break
+        return unmade >= GIVE_UP and skipped < RETRY
 
     def _solves(self, label: str, ratio: float, keys: frozenset) -> tuple[float, frozenset]:
         for _ in range(self.settings.max_pushes):
@@ -342,7 +367,8 @@ class Accelerator:
         if not self.paper:
             return {**s.dict(), "max_step": MAX_STEP,
                     "relaxation": f"one network push per relaxation, then damped LIGGGHTS dynamics, the ratio "
-                                  f"checked every {s.check_every} steps"}
+                                  f"checked every {s.check_every} steps; after {GIVE_UP} pushes in a row not made, "
+                                  f"{RETRY} relaxations without (stages of kind skipped), then one tried again"}
         return {**s.dict(), "max_step": MAX_STEP,
                 "relaxation": f"the paper's trigger: at most {s.trigger_fraction:g} of the contacts created or "
                               f"broken per check, over {s.window} LIGGGHTS steps (checked every "

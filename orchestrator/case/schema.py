@@ -29,9 +29,39 @@ ELEMENT_ASPECT = 10.0
 # the nodal loads average many contacts; below 1/8 a contact is a point load on a patch of
 # elements far finer than the ball. The shipped cases lie within 0.2 to 1.9.
 ELEMENT_PER_BALL = (0.125, 4.0)
+# The tube past its limit point (wrinkling, ovalisation, the collapse behind the plug): on the
+# limit-point benchmark (docs/validation.md) the peak and the load 10 mm of travel past it are within
+# 3 % of the CalculiX reference with elements along of 0.625 mm and selective integration (+6.1 % at
+# 25 mm; 1.25 mm: +12.5 % at 10 mm; 3 mm with full integration: +100 %), about 1/6 of the
+# half-wavelength 1.728 √(r t) of the thin wall's axisymmetric wrinkle (3.65 mm there; r the
+# mid-surface radius).
+SOFTENING_ELEMENTS_PER_HALF_WAVE = 6
 # compress: the longest slide of the bore along the pressed filler, in ball diameters. The
 # bore's mesh then starts that far below the bottom cap, within LIGGGHTS' box (2 diameters).
 SLIDE_PER_DIAMETER = 1.5
+
+
+def softening_resolution(case: "Case") -> dict:
+    """The elbow's FEM elements along against the length the tube past its limit point needs
+    (SOFTENING_ELEMENTS_PER_HALF_WAVE per wrinkle half-wavelength), mm, and a warning naming
+    fem.along (and fem.element) where they are longer: the results past the limit point are
+    then too stiff."""
+    tube, fem = case.tube, case.fem
+    half_wave = 1.728 * math.sqrt((tube.outer_diameter - tube.wall_thickness) / 2 * tube.wall_thickness)
+    limit, along = half_wave / SOFTENING_ELEMENTS_PER_HALF_WAVE, tube.straight_length / default_along(tube, fem)
+    need = math.ceil(tube.straight_length / limit)
+    warning = None
+    if along > limit or fem.element != "selective":
+        warning = (f"fem.along = {default_along(tube, fem)}, fem.element = \"{fem.element}\": elements "
+                   f"{along * 1e3:.3g} mm along; past the tube's limit point (wrinkling, ovalisation, the collapse "
+                   f"behind the plug) the FEM is too stiff: on the limit-point benchmark it comes within 3 % of the "
+                   f"reference 10 mm past the peak only with elements of at most {limit * 1e3:.2g} mm "
+                   f"(1/{SOFTENING_ELEMENTS_PER_HALF_WAVE} of the wrinkle half-wavelength 1.728 √(r t) = "
+                   f"{half_wave * 1e3:.3g} mm) and selective integration, i.e. fem.along ≥ {need} and "
+                   "fem.element = \"selective\"; 3 mm elements with full integration carry twice its load there "
+                   "(docs/validation.md)")
+    return {"element_along_mm": along * 1e3, "limit_mm": limit * 1e3, "half_wavelength_mm": half_wave * 1e3,
+            "element": fem.element, "warning": warning}
 
 
 def default_along(tube: "Tube", fem: "Fem") -> int:

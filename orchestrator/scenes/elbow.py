@@ -33,6 +33,7 @@ from adapters.dem import WallContacts
 from adapters.fem import MM, WallShape, carry
 from meshes.tube import TriMesh, disc
 from orchestrator import summary
+from orchestrator.case import softening_resolution
 from orchestrator.accelerator.network import network_from_contacts
 from orchestrator.accelerator.stiffness import WallCondensation, condensed_stiffness, wall_stiffness
 from orchestrator.energy import Account, contact_energy, kinetic_energy
@@ -137,6 +138,9 @@ class ElbowScene(Coupled, FillerScene):
                                tube_initial=self.tube_energy())
         self.say(f"elbow: {self.dem.lmp.natoms} balls, FEM {self.fem.dofs} dofs, filler weight "
                  f"{self.filler_weight():.3g} N (gravity {'on' if self.case.dem.gravity > 0 else 'off'})")
+        warning = softening_resolution(self.case)["warning"]
+        if warning:
+            self.say(f"warning: {warning}")
 
     def precompress(self):
         """Push the punch face into the tube until the filler's axial stress on it is
@@ -542,7 +546,7 @@ class ElbowScene(Coupled, FillerScene):
             return out
         out["model"].update(summary.elbow_model(self.case, self.filler_weight()))
         out.update(wall_updates=self.follow_updates, precompression=self.precompression,
-                   limits_passed=self.limits_passed)
+                   limits_passed=self.limits_passed, fem_resolution=softening_resolution(self.case))
         if self.strong:
             out["interface"] = self.interface_summary()
         row = self.last_row
