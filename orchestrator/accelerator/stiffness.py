@@ -193,12 +193,14 @@ class LinearSolver:
             dx = self.x.array.copy()
         if not np.all(np.isfinite(dx)):
             raise Mechanism("the stiffness matrix is numerically singular")
+        if self.kind == "cg":      # converged to cg_tolerance, else _cg raised
+            return dx
         # A Cholesky told the matrix is SPD meets a (near) zero pivot without an error
         # and returns a step that solves nothing (a bed with a floppy mode no hold caught)
-        residual = self.pattern.matrix(self.matrix_data) @ dx - r
-        if np.linalg.norm(residual) > SOLVE_RESIDUAL * np.linalg.norm(r):
+        residual, load = np.linalg.norm(self.pattern.matrix(self.matrix_data) @ dx - r), np.linalg.norm(r)
+        if residual > SOLVE_RESIDUAL * load:
             raise Mechanism("the stiffness matrix is numerically singular (the solve's residual is "
-                            f"{np.linalg.norm(residual) / np.linalg.norm(r):.2g} of its load)")
+                            f"{residual / load:.2g} of its load)")
         return dx
 
     def _cg(self, h: sp.csr_matrix, r: np.ndarray) -> np.ndarray:

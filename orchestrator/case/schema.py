@@ -48,11 +48,12 @@ def softening_resolution(case: "Case") -> dict:
     then too stiff."""
     tube, fem = case.tube, case.fem
     half_wave = 1.728 * math.sqrt((tube.outer_diameter - tube.wall_thickness) / 2 * tube.wall_thickness)
-    limit, along = half_wave / SOFTENING_ELEMENTS_PER_HALF_WAVE, tube.straight_length / default_along(tube, fem)
+    elements = default_along(tube, fem)
+    limit, along = half_wave / SOFTENING_ELEMENTS_PER_HALF_WAVE, tube.straight_length / elements
     need = math.ceil(tube.straight_length / limit)
     warning = None
     if along > limit or fem.element != "selective":
-        warning = (f"fem.along = {default_along(tube, fem)}, fem.element = \"{fem.element}\": elements "
+        warning = (f"fem.along = {elements}, fem.element = \"{fem.element}\": elements "
                    f"{along * 1e3:.3g} mm along; past the tube's limit point (wrinkling, ovalisation, the collapse "
                    f"behind the plug) the FEM is too stiff: on the limit-point benchmark it comes within 3 % of the "
                    f"reference 10 mm past the peak only with elements of at most {limit * 1e3:.2g} mm "
