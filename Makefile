@@ -14,7 +14,7 @@ DEBIAN_PACKAGES = liggghts libliggghts-dev liggghts-doc python3-dolfinx python3-
 	python3-pytest-xdist
 STAMP = .cache/setup.stamp
 
-.PHONY: setup run test test-fast settle compress bulge compare-bulge elbow elbow-stiff elbow-paper compare-elbow compare-elbow-short elbow-small compare-half tradeoff tradeoff-elbow settle-mpi elbow-mpi mpi-small bench-accel extremes kn-sweep scheme-independence relax-study validate-fem limit-point-reference limit-point-options push-bend perf-fem clean
+.PHONY: setup run test test-fast settle compress bulge compare-bulge elbow elbow-stiff elbow-paper compare-elbow compare-elbow-short elbow-small compare-half tradeoff tradeoff-elbow settle-mpi elbow-mpi mpi-small bench-accel bench-solve extremes kn-sweep scheme-independence relax-study validate-fem limit-point-reference limit-point-options push-bend perf-fem clean
 setup: $(STAMP)
 $(STAMP): Makefile
 	@missing=$$(for p in $(DEBIAN_PACKAGES); do dpkg-query -W -f='$${Status}\n' $$p 2>/dev/null \
@@ -128,6 +128,12 @@ mpi-small: setup
 # The accelerator against tuned pure LIGGGHTS at N = 2k, 10k, 40k (long: ~1 h; not a CI test).
 bench-accel: setup
 	$(PYTHON) -m orchestrator bench-accel $(BENCH_ARGS)
+
+# The accelerator's network solve on 2 ranks against each rank alone, on the 10k bench packing
+# (prepared first on one process, as bench-accel does; then a few minutes; not a CI test).
+bench-solve: setup
+	$(PYTHON) -m orchestrator bench-solve
+	mpirun -np $(NP) $(PYTHON) -m orchestrator bench-solve
 
 # The short elbow at the edges of the process window, 16 cases one after another (about 1 h; not a CI test).
 extremes: setup

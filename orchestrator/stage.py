@@ -152,12 +152,13 @@ class Stage:
         so a run that is killed (out of memory, say) keeps what it reached; then the
         checkpoint of increment k."""
         self.progress.increments_done = k
-        summary = self.summary("running")      # collective: every rank takes part
-        if self.root:
-            write_json(self.out / "summary.json", summary)
+        with self.progress.phase("summary"):
+            summary = self.summary("running")      # collective: every rank takes part
+            if self.root:
+                write_json(self.out / "summary.json", summary)
         if self.scene.checkpointed:
             t = time.perf_counter()
-            with self.scene.outputs_closed():
+            with self.progress.phase("checkpoint"), self.scene.outputs_closed():
                 values, arrays = self.scene.checkpoint_state()
                 checkpoint.write(self.out, k, json.loads(self.case.json()), {**self.progress.values(), **values},
                                  arrays, self.scene.write_restart, [self.out / name for name in self.scene.outputs],
@@ -171,7 +172,7 @@ class Stage:
         p, clocks = self.progress, self.progress.clocks()
         out = {"status": status, "reason": reason, "case": str(self.case_path), "scene": self.case.scene,
                "increments_done": p.increments_done, "wall_time_s": clocks["elapsed_s"],
-               "cpu_time_s": clocks["cpu_time_s"], "mpi_ranks": self.comm.size,
+               "cpu_time_s": clocks["cpu_time_s"], "phases_s": p.profile(), "mpi_ranks": self.comm.size,
                "cutbacks": {"count": len(p.cutbacks), "causes": sorted({c["cause"] for c in p.cutbacks}),
                             "max_in_a_row": self.case.load.max_cutbacks}}
         out.update(self.scene.summary(status))

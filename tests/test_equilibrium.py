@@ -13,6 +13,7 @@ from scipy.optimize import minimize
 
 from orchestrator.accelerator.equilibrium import EquilibriumError, Settings, potential, solve
 from orchestrator.accelerator.network import Network, network_from_contacts
+from orchestrator.accelerator.stiffness import Pattern
 
 KN, R, D0 = 1e5, 1e-3, 1e-6
 
@@ -374,3 +375,24 @@ def test_the_wall_condensation_of_a_chain_is_its_springs_in_series():
         condensation = WallCondensation(net, walls, rotations=rotations)
         S = np.column_stack([condensation(e) for e in np.eye(2)])
         np.testing.assert_allclose(S, KN / 4 * np.ones((2, 2)), rtol=1e-6)
+
+
+@pytest.mark.parametrize("rotations", [False, True])
+def test_the_pattern_holds_the_network_stiffness_assembled_from_its_operators(rotations):
+    """On the elbow's bed: the pattern's matrix of the springs equals Bₙᵀ Kₙ Bₙ (+ Bₜᵀ Kₜ Bₜ)
+    assembled by scipy from the network's operators; its columns are sorted in each row,
+    and its diagonal entries lie on the diagonal."""
+    net, _ = elbow_bed()
+    rng = np.random.default_rng(3)
+    kn, kt = rng.uniform(0.5, 2.0, net.m) * KN, rng.uniform(0.5, 2.0, net.m) * KN
+    pattern = Pattern(net, rotations)
+    h = pattern.matrix(pattern.values(kn, kt if rotations else None))
+    bn = net.normal_operator(rotations)
+    expected = bn.T @ sp.diags(kn) @ bn
+    if rotations:
+        bt = net.tangential_operator()
+        expected = expected + bt.T @ sp.diags(np.repeat(kt, 3)) @ bt
+    assert abs(h - expected).max() <= 1e-12 * abs(expected).max()
+    assert all(np.all(np.diff(pattern.indices[a:b]) > 0) for a, b in zip(pattern.indptr[:-1], pattern.indptr[1:]))
+    np.testing.assert_array_equal(pattern.rows[pattern.diagonal], np.arange(pattern.size))
+    np.testing.assert_array_equal(pattern.indices[pattern.diagonal], np.arange(pattern.size))

@@ -73,3 +73,17 @@ def test_the_accelerator_relaxes_a_packing_on_two_ranks(tmp_path):
     d = json.loads(r.stdout.strip().splitlines()[-1])
     assert d["ranks"] == 2 and d["solves"] > 0 and d["ratio_before"] > 1e-6
     assert d["ratio"] <= 1e-6 and d["same_on_every_rank"]
+
+
+def test_the_network_solve_on_two_ranks_is_the_solve_on_one(tmp_path):
+    """MUMPS on both ranks: the lattice's analytic solution to round-off with one symbolic
+    analysis; on the elbow's bed (floppy modes, refactorised with the regularisation) the
+    same step as the solve on one rank, to the factorisations' round-off, on every rank."""
+    r = mpirun(2, ROOT / "tests" / "mpi_solve.py")
+    assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
+    d = json.loads(r.stdout.strip().splitlines()[-1])
+    assert d["ranks"] == 2 and d["lattice_error"] < 1e-9 and d["lattice_sideways"] < 1e-12
+    assert d["lattice_symbolic"] == 1
+    assert d["bed_regularised"][0] == d["bed_regularised"][1] > 0
+    assert d["bed_difference"] < 1e-6 and d["same_on_every_rank"]
+    assert abs(d["bed_ratio"][0] - d["bed_ratio"][1]) < 1e-6 * d["bed_ratio"][1]

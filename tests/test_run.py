@@ -31,6 +31,8 @@ def test_summary_has_the_promised_fields(serial_settle):
     assert s["contacts"]["pair"] > 100 and s["contacts"]["wall"] > 10
     assert s["model"]["rotations"] is True and s["model"]["plasticity"] == "none"
     assert 0 < s["dem_time_s"] <= s["wall_time_s"]
+    assert s["phases_s"]["relax"] > 0 and min(s["phases_s"].values()) >= 0
+    assert sum(s["phases_s"].values()) == pytest.approx(s["wall_time_s"], rel=1e-3)
     assert "settle: t =" in r.stdout  # progress output
 
 

@@ -60,6 +60,7 @@ class Settings:
     coulomb_passes: int = 5
     cg_tolerance: float = 1e-12
     geometric: bool = True            # exact pair geometry (False: the paper's linearised network)
+    comm: object = None               # mpi4py communicator whose ranks share MUMPS' work (None: this process)
 
 
 @dataclass
@@ -314,13 +315,16 @@ def solve(net: Network, force: np.ndarray, torque: np.ndarray | None = None,
         raise EquilibriumError("non-finite load or overlap in the network")
     sol = Solution(du=np.zeros((n, 3)), dtheta=np.zeros((n, 3)), status="converged")
     p = _Problem(net, load, rot, settings.geometric)
-    linear = LinearSolver(p.pattern, settings.linear_solver, settings.cg_tolerance)
+    linear = LinearSolver(p.pattern, settings.linear_solver, settings.cg_tolerance, settings.comm)
     x = np.zeros(net.dofs(rot))
     rigid = None if rigid_modes is None or not len(rigid_modes) else np.asarray(rigid_modes, float)
-    if n > 0:
-        x = _newton(p, x, settings, linear, sol, rigid)
-        if rot and net.m:
-            x = _coulomb(p, x, settings, linear, sol, rigid)
+    try:
+        if n > 0:
+            x = _newton(p, x, settings, linear, sol, rigid)
+            if rot and net.m:
+                x = _coulomb(p, x, settings, linear, sol, rigid)
+    finally:
+        linear.close()
     sol.factorisations, sol.linear_iterations = linear.factorisations, linear.iterations
     sol.factor_time_s, sol.symbolic = linear.factor_time, linear.symbolic
     sol.memory_mb, sol.regularised = linear.memory_mb, linear.regularised

@@ -85,17 +85,18 @@ class Network:
 
     def normal_operator(self, rotations: bool = False, normal: np.ndarray | None = None) -> sp.csr_matrix:
         """B_n (m × dofs): Δα = B_n ΔU (the normal rows of the paper's Aᵀ, eq. 2.12),
-        for the stored normals or for ``normal`` (m, 3)."""
+        for the stored normals or for ``normal`` (m, 3). Built as CSR directly, a row per
+        contact: n on its first ball's dofs and −n on its second's, the lower-numbered ball first."""
         normal = self.normal if normal is None else normal
-        m, k = self.m, np.arange(3)
-        rows = np.repeat(np.arange(m), 3)
-        cols = (3 * self.a[:, None] + k).ravel()
-        data = normal.ravel()
         pair = ~self.is_wall
-        rows = np.concatenate([rows, np.repeat(np.arange(m)[pair], 3)])
-        cols = np.concatenate([cols, (3 * self.b[pair][:, None] + k).ravel()])
-        data = np.concatenate([data, -normal[pair].ravel()])
-        return sp.csr_matrix((data, (rows, cols)), shape=(m, self.dofs(rotations)))
+        first, second = np.where(pair, np.minimum(self.a, self.b), self.a), np.maximum(self.a, self.b)
+        sign = np.where(pair & (self.b < self.a), -1.0, 1.0)[:, None]      # the second ball first: −n
+        k = np.arange(3)
+        cols = np.concatenate([3 * first[:, None] + k, 3 * second[:, None] + k], axis=1)       # (m, 6)
+        data = np.concatenate([sign * normal, -sign * normal], axis=1)
+        keep = np.concatenate([np.ones((self.m, 3), bool), np.repeat(pair[:, None], 3, axis=1)], axis=1)
+        indptr = np.r_[0, np.cumsum(np.where(pair, 6, 3))]
+        return sp.csr_matrix((data[keep], cols[keep], indptr), shape=(self.m, self.dofs(rotations)))
 
     def tangential_operator(self) -> sp.csr_matrix:
         """B_t (3m × 6n): Δγ = B_t ΔU (the tangential rows of the paper's Aᵀ, eq. 2.12)."""

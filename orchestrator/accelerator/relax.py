@@ -223,13 +223,9 @@ class Accelerator:
         return self._stage(row, t), keys
 
     def _attempt(self, state: Pulled, geometric: bool, row: dict) -> tuple[dict, frozenset | None]:
-        s = self.settings
         row = {**row, "geometric": geometric, "reverted": False}
         try:
-            sol = solve(state.network, state.force, state.torque,
-                        Settings(rotations=s.mode == "eq3.1", linear_solver=s.linear_solver,
-                                 geometric=geometric, max_step=MAX_STEP,
-                                 max_newton=s.max_newton if self.paper else s.push_newton),
+            sol = solve(state.network, state.force, state.torque, self.solve_settings(geometric),
                         self.rigid_modes(state))
         except EquilibriumError as e:
             return {**row, "status": "error", "message": str(e), "ratio_after": state.ratio}, state.keys
@@ -260,6 +256,13 @@ class Accelerator:
             self.dem.set_positions(state.x)
             return {**row, "reverted": True, "ratio_after": state.ratio, "network_changed": False}, state.keys
         return row, keys
+
+    def solve_settings(self, geometric: bool) -> Settings:
+        """The network solve's settings, MUMPS on the ranks LIGGGHTS runs on."""
+        s = self.settings
+        return Settings(rotations=s.mode == "eq3.1", linear_solver=s.linear_solver, geometric=geometric,
+                        max_step=MAX_STEP, max_newton=s.max_newton if self.paper else s.push_newton,
+                        comm=self.dem.lmp.comm)
 
     def rigid_modes(self, state: Pulled) -> np.ndarray | None:
         """Rigid motions to exclude (see :func:`orchestrator.equilibrium.solve`), from ``modes``."""

@@ -29,28 +29,46 @@ class Mechanism(Exception):
 
 class Pattern:
     """The nonzero pattern of a network's stiffness (CSR ``indptr``, ``indices``, ``size``)
-    and where each contact's block lands in it."""
+    and where each contact's block lands in it. It is made of dense 3 × 3 blocks, one per
+    pair of nodes (a ball's translation, with ``rotations`` its spin too) that a contact
+    couples, so that the pattern is found among node pairs, not among the nine times as
+    many dof pairs."""
 
     def __init__(self, net: Network, rotations: bool):
         n, size = net.n, net.dofs(rotations)
-        k = np.arange(3)
+        nodes = size // 3
         self.net, self.rotations, self.size = net, rotations, size
         self.pair = ~net.is_wall
         other = np.where(self.pair, net.b, net.a)       # a wall's second body: no dofs, coefficient 0
-        normal_cols = np.concatenate([3 * net.a[:, None] + k, 3 * other[:, None] + k], axis=1)      # (m, 6)
-        blocks = [normal_cols]
+        slots = [np.stack([net.a, other], axis=1)]      # (m, 2) the nodes of a contact's normal block
         if rotations:
-            blocks.append(np.concatenate([normal_cols, 3 * n + normal_cols], axis=1))                # (m, 12)
-        keys = [(c[:, :, None] * size + c[:, None, :]).ravel() for c in blocks]
-        diagonal = np.arange(size, dtype=np.int64) * (size + 1)
-        unique, inverse = np.unique(np.concatenate(keys + [diagonal]), return_inverse=True)
-        self.rows, self.indices = (unique // size).astype(np.int32), (unique % size).astype(np.int32)
-        self.indptr = np.searchsorted(self.rows, np.arange(size + 1)).astype(np.int32)
+            slots.append(np.concatenate([slots[0], n + slots[0]], axis=1))                        # (m, 4)
+        keys = [(c[:, :, None] * nodes + c[:, None, :]).ravel() for c in slots]
+        diagonal = np.arange(nodes, dtype=np.int64) * (nodes + 1)
+        blocks, inverse = np.unique(np.concatenate(keys + [diagonal]), return_inverse=True)
+        row, col = blocks // nodes, blocks % nodes
+        start = np.searchsorted(row, np.arange(nodes + 1))        # each node row's first block
+        width = np.diff(start)[row]                               # blocks in its row
+        r, c = np.arange(3)[:, None], np.arange(3)[None, :]
+        # the entry (r, c) of block b: the node row's earlier entries, its earlier dof rows, the earlier blocks
+        entry = (9 * start[row] + 3 * (np.arange(len(blocks)) - start[row]))[:, None, None] \
+            + 3 * width[:, None, None] * r + c                                                   # (blocks, 3, 3)
+        self.nnz = 9 * len(blocks)
+        self.rows = np.empty(self.nnz, np.int32)
+        self.indices = np.empty(self.nnz, np.int32)
+        self.rows[entry] = 3 * row[:, None, None] + r
+        self.indices[entry] = 3 * col[:, None, None] + c
+        self.indptr = np.r_[(9 * start[:-1, None] + 3 * np.diff(start)[:, None] * np.arange(3)).ravel(),
+                            self.nnz].astype(np.int32)
         cut = np.cumsum([len(x) for x in keys])
-        self.normal_index = inverse[:cut[0]]
-        self.tangential_index = inverse[cut[0]:cut[-1]] if rotations else None
-        self.diagonal = inverse[cut[-1]:]
-        self.nnz = len(unique)
+
+        def entries(block: np.ndarray, k: int) -> np.ndarray:
+            """The entries of contacts' (m, k·3, k·3) dof blocks, from their (m, k, k) node blocks."""
+            e = entry[block.reshape(-1, k, k)]                    # (m, k, k, 3, 3)
+            return e.transpose(0, 1, 3, 2, 4).ravel()
+        self.normal_index = entries(inverse[:cut[0]], 2)
+        self.tangential_index = entries(inverse[cut[0]:cut[-1]], 4) if rotations else None
+        self.diagonal = entry[inverse[cut[-1]:]][:, r.ravel(), r.ravel()].ravel()
 
     def values(self, kn: np.ndarray, kt: np.ndarray | None = None, normal: np.ndarray | None = None) -> np.ndarray:
         """The matrix's values in the pattern: normal springs ``kn`` (m,) (0 for an open
@@ -88,10 +106,15 @@ class LinearSolver:
     analysis once and a numeric factorisation per new set of values; or block-Jacobi CG
     (``"cg"``). A matrix the factorisation finds singular (a floppy mode no hold caught)
     is factorised again with REGULARISATION on its diagonal. Counts its factorisations,
-    their time and the regularised ones."""
+    their time and the regularised ones.
 
-    def __init__(self, pattern: Pattern, kind: str = "mumps", cg_tolerance: float = 1e-12):
+    MUMPS runs on the ranks of ``comm`` (an mpi4py communicator; None: this process
+    alone): each rank passes the same values and load, sets its share of the rows, and
+    every rank gets the whole step. CHOLMOD and CG run on each rank alone."""
+
+    def __init__(self, pattern: Pattern, kind: str = "mumps", cg_tolerance: float = 1e-12, comm=None):
         self.pattern, self.kind, self.cg_tolerance = pattern, kind, cg_tolerance
+        self.comm = comm if kind == "mumps" and comm is not None and comm.size > 1 else None
         self.factorisations = self.iterations = self.regularised = self.symbolic = 0
         self.factor_time = 0.0
         self.memory_mb = 0            # MUMPS' memory for the factorisation (INFOG(22), MB)
@@ -104,9 +127,16 @@ class LinearSolver:
         PETSc.Options().setValue("mat_cholmod_print", 0)     # a singular matrix is handled here, not printed
         self.petsc = PETSc
         self.error = PETSc.Error
+        self.petsc_comm = PETSc.COMM_SELF if self.comm is None else PETSc.Comm(self.comm)
         p = pattern
-        self.mat = PETSc.Mat().createAIJ(size=(p.size, p.size), csr=(p.indptr, p.indices, np.zeros(p.nnz)),
-                                         comm=PETSc.COMM_SELF)
+        ranks, rank = (1, 0) if self.comm is None else (self.comm.size, self.comm.rank)
+        lo, hi = (p.size * rank) // ranks, (p.size * (rank + 1)) // ranks      # this rank's rows
+        self.rows = slice(lo, hi)
+        self.local = slice(p.indptr[lo], p.indptr[hi])                         # their entries
+        self.local_indptr, self.local_indices = p.indptr[lo:hi + 1] - p.indptr[lo], p.indices[self.local]
+        self.mat = PETSc.Mat().createAIJ(size=((hi - lo, p.size), (hi - lo, p.size)),
+                                         csr=(self.local_indptr, self.local_indices, np.zeros(len(self.local_indices))),
+                                         comm=self.petsc_comm)
         self.mat.setOption(PETSc.Mat.Option.SPD, True)
         self.rhs, self.x = self.mat.createVecLeft(), self.mat.createVecRight()
         self.symbolic = 0
@@ -118,7 +148,7 @@ class LinearSolver:
         for name in ("pc", "ksp"):
             if hasattr(self, name):
                 getattr(self, name).destroy()
-        self.ksp = self.petsc.KSP().create(self.petsc.COMM_SELF)
+        self.ksp = self.petsc.KSP().create(self.petsc_comm)
         self.ksp.setType("preonly")
         self.pc = self.ksp.getPC()
         self.pc.setType("cholesky")
@@ -165,8 +195,7 @@ class LinearSolver:
         if self.kind == "cg":
             return
         t = time.perf_counter()
-        p = self.pattern
-        self.mat.setValuesCSR(p.indptr, p.indices, data)
+        self.mat.setValuesCSR(self.local_indptr, self.local_indices, data[self.local])
         self.mat.assemble()
         self.ksp.setOperators(self.mat)
         try:
@@ -183,14 +212,14 @@ class LinearSolver:
         if self.kind == "cg":
             dx = self._cg(self.pattern.matrix(self.matrix_data), r)
         else:
-            self.rhs.array[:] = r
+            self.rhs.array[:] = r[self.rows]
             try:
                 self.ksp.solve(self.rhs, self.x)
             except self.error:
                 raise Mechanism("the stiffness matrix is singular (the solve failed)") from None
             if self.ksp.getConvergedReason() < 0:
                 raise Mechanism("the stiffness matrix is singular (the factorisation failed)")
-            dx = self.x.array.copy()
+            dx = self.x.array.copy() if self.comm is None else np.concatenate(self.comm.allgather(self.x.array))
         if not np.all(np.isfinite(dx)):
             raise Mechanism("the stiffness matrix is numerically singular")
         if self.kind == "cg":      # converged to cg_tolerance, else _cg raised
@@ -219,10 +248,15 @@ class LinearSolver:
             raise Mechanism(f"CG did not converge in {count[0]} iterations")
         return dx
 
-    def __del__(self):
+    def close(self):
+        """Free the PETSc objects: on every rank of ``comm`` at once (where a garbage
+        collection freed them on one rank only, the others would never join)."""
         for name in ("pc", "ksp", "mat", "rhs", "x"):
             if hasattr(self, name):
                 getattr(self, name).destroy()
+                delattr(self, name)
+
+    __del__ = close
 
 
 def diagonal_blocks(h: sp.csr_matrix) -> np.ndarray:

@@ -10,6 +10,7 @@ import numpy as np
 
 from adapters.fem import Fem
 from orchestrator import summary
+from orchestrator.progress import phase
 from orchestrator.scenes.filler import Divergence
 
 
@@ -31,6 +32,7 @@ class Coupled:
             self.fem.restart({k[4:]: v for k, v in point.arrays.items() if k.startswith("fem.")})
         self.fem.open_output(self.out / "tube.xdmf", append=point is not None)
 
+    @phase("fem")
     def advance_tube(self, stroke: float | None, t0: float, again: bool = False) -> dict:
         """The FEM increment to ``stroke`` (m; None: the punch held) under the loads set,
         begun at ``t0`` (perf_counter), or ``again`` (adapters.fem.Fem.advance); its
@@ -55,6 +57,7 @@ class Coupled:
                            for k in inc.reports[0].phases} if inc.reports else self.fem_phases
         return {"newton_iterations": inc.newton_iterations, "cutbacks": inc.cutbacks, "time_s": dt}
 
+    @phase("record")
     def record_tube(self, k: int, fem: dict):
         self.fem.write_output(float(k))
         self.say(f"  FEM: {fem['newton_iterations']} Newton iterations, {fem['time_s']:.2f} s, "

@@ -37,6 +37,7 @@ from orchestrator.case import softening_resolution
 from orchestrator.accelerator.network import network_from_contacts
 from orchestrator.accelerator.stiffness import WallCondensation, condensed_stiffness, wall_stiffness
 from orchestrator.energy import Account, contact_energy, kinetic_energy
+from orchestrator.progress import phase
 from orchestrator.quasi_newton import InterfaceAitken, InterfaceQuasiNewton
 from orchestrator.scenes.coupled import Coupled
 from orchestrator.scenes.filler import FillerScene, SceneError, friction_mobilisation
@@ -224,12 +225,14 @@ class ElbowScene(Coupled, FillerScene):
         if self.strong:
             state = self.converge_interface(label, stroke, snapshot, state, fem)
         fem["forces"] = self.load_filler(state)
-        self.account.step(start, stroke, self.punch_push(self.walls), self.case.mirror * self.fem.filler_work(u, loads))
+        with self.progress.phase("energy"):
+            self.account.step(start, stroke, self.punch_push(self.walls), self.case.mirror * self.fem.filler_work(u, loads))
         self.record_tube(k, fem)
         row = self.record(k, stroke, state, fem)
         self.check_limits(row)
         return row
 
+    @phase("follow")
     def follow_tube(self, before: WallShape, after: WallShape):
         """Carry the balls with the tube's sections from the wall ``before`` to ``after``,
         in steps of at most load.follow_fraction ball diameters, LIGGGHTS' walls moved with
@@ -294,6 +297,7 @@ class ElbowScene(Coupled, FillerScene):
                                               "mismatches": [r["force_mismatch"] for r in rows]}]
         return state
 
+    @phase("loads")
     def load_filler(self, state: dict, anchored: bool | None = False) -> np.ndarray:
         """The filler forces of a relaxed DEM state onto the FEM, the loads of the next
         FEM solve: the tube wall's contacts onto its nodes, the front plug's onto the front
@@ -331,6 +335,7 @@ class ElbowScene(Coupled, FillerScene):
         self.front_state = (x, force)
         return stiffness if self.secant is None else self.secant
 
+    @phase("filler tangent")
     def filler_stiffness(self, state: dict) -> tuple[np.ndarray, tuple[float, float], tuple | None]:
         """The filler's stiffness on the tube in the state ``state``: each wall contact's
         along its normal (N/m, :func:`orchestrator.accelerator.stiffness.wall_stiffness`);
@@ -401,6 +406,7 @@ class ElbowScene(Coupled, FillerScene):
 
     # --- results ----------------------------------------------------------------------
 
+    @phase("record")
     def record(self, k: int, stroke: float, state: dict, fem: dict) -> dict:
         walls = state["walls"]
         filler_push = self.punch_push(walls)
@@ -478,6 +484,7 @@ class ElbowScene(Coupled, FillerScene):
             return f"broken: {at}, above {limit}; a half model cannot show this deformation"
         return f"held: {at}, within {limit}"
 
+    @phase("particles output")
     def write_particles(self, k: int, state: dict):
         """Balls and the pair contact-force network as VTK (ParaView)."""
         from orchestrator.vtk import write_network, write_particles

@@ -26,7 +26,7 @@ from orchestrator.case import Case
 from orchestrator.faults import Faults
 from orchestrator.output import History
 from orchestrator.packing import random_cylinder_packing
-from orchestrator.progress import Progress
+from orchestrator.progress import Progress, phase
 
 INSERT_FRACTION = 0.3    # volume fraction at which the shrunk balls are placed
 GROW_STAGES = 40         # diameter growth in this many equal steps
@@ -200,6 +200,7 @@ class FillerScene:
         """The unbalanced ratio a relaxation aims at: the accelerator's, else dem.settle_tolerance."""
         return self.case.accelerator.tolerance if self.accelerator is not None else self.case.dem.settle_tolerance
 
+    @phase("relax")
     def settle(self, label: str, min_time: float = 0.0, max_time: float | None = None) -> dict:
         """Relax until the unbalanced ratio is below :attr:`tolerance` (after ``min_time``),
         at most ``max_time`` (default dem.max_settle_time); the outcome is kept in
