@@ -72,7 +72,9 @@ def accelerator_stages(stages: list[dict], settings: dict, mode: str, write_hist
 def coupled_model(case, dem: dict, tube: dict, material: str) -> dict:
     """The DEM's physics ``dem`` with the tube model's ``tube`` (adapters.fem.Fem.modelled)."""
     return {**dem, **tube, "plasticity": "none" if case.fem.yield_stress is None else material,
-            "coupling": COUPLING[case.coupling.scheme].format(c=case.coupling, tangent=TANGENT[case.coupling.tangent])}
+            "coupling": COUPLING[case.coupling.scheme].format(
+                c=case.coupling, tangent=TANGENT[case.coupling.tangent],
+                least=case.coupling.relax_fraction * case.load.relax_time * 1e3)}
 
 
 TANGENT = {"local": "each wall contact's spring in series with its ball's other contacts, compression only",
@@ -83,7 +85,8 @@ COUPLING = {"staggered": "staggered, one pass per increment (no sub-iterations)"
                       "({tangent}, anchored at the wall the filler was relaxed against) and the filler column's "
                       "secant stiffness on the front plug; FEM and DEM iterated within each increment to a "
                       "force mismatch of {c.force_tolerance:g} and a wall change of {c.displacement_tolerance:g} t, "
-                      "at most {c.max_iterations} FEM solves, interface acceleration {c.acceleration} (summary interface)"}
+                      "at most {c.max_iterations} FEM solves, interface acceleration {c.acceleration} (summary interface); "
+                      "the filler relaxed at least {least:.3g} ms in each iteration after the increment's first"}
 
 
 BULGE_WALLS = ("tube: the dolfinx tube's deformed inner wall (STL swapped every increment); "

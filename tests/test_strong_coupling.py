@@ -13,19 +13,20 @@ from tests.test_elbow import ROOT, STEP_MM, small_elbow
 pytestmark = [pytest.mark.slow]
 
 
-@pytest.fixture(scope="module", params=[("none", "network"), ("aitken", "local")],
+@pytest.fixture(scope="module", params=[("none", "network", 1.0), ("aitken", "local", 0.0)],
                 ids=["last-solve-network", "aitken-local"])
 def strong(tmp_path_factory, request):
     """The scene after one strongly coupled increment (at most 3 FEM solves), its summary:
     the filler relaxed against the last FEM solve's wall with the network's condensed
     stiffness in the FEM, or against Aitken's relaxation of it with the local springs
-    (the default)."""
+    (the default) and the interface iterations relaxed to the tolerance only (as the
+    elbow cases)."""
     from orchestrator.stage import Stage
 
-    acceleration, tangent = request.param
+    acceleration, tangent, relax = request.param
     data = small_elbow()
     data.update(symmetry="half", coupling={"scheme": "strong", "max_iterations": 3, "acceleration": acceleration,
-                                           "tangent": tangent})
+                                           "tangent": tangent, "relax_fraction": relax})
     data["load"].update(stroke=f"{STEP_MM} mm", increments=1)
     stage = Stage(parse_case(data), ROOT / "cases" / "elbow-small.toml", tmp_path_factory.mktemp("strong"))
     stage.initialise()
@@ -51,6 +52,23 @@ def test_the_interface_iterations_bring_the_fem_and_the_dem_together(strong):
     assert ("interface not converged" in summary["status"]) == (not record["converged"])
     assert summary["model"]["coupling"].startswith("strong")
     assert scene.column[0] > 0 and scene.column[1] > 0     # the filler column's stiffness and force on the front plug
+
+
+def test_an_interface_iteration_relaxes_at_least_its_share_of_relax_time(strong):
+    """The increment's first relaxation lasts at least load.relax_time, each interface
+    iteration's at least coupling.relax_fraction of it (by default all of it); at 0 an
+    iteration may end at its first check below the tolerance, and the summary's model
+    says which."""
+    scene, summary = strong
+    dt, fraction = scene.contact.timestep, scene.case.coupling.relax_fraction
+    least = round(scene.case.load.relax_time / dt)
+    first, *later = [r for r in scene.relaxations if r["label"].startswith("increment 1")]
+    assert first["steps"] >= least and later
+    assert all(r["steps"] >= round(fraction * least) for r in later)
+    if fraction == 0:
+        assert min(r["steps"] for r in later) < least
+    shown = fraction * scene.case.load.relax_time * 1e3
+    assert f"at least {shown:.3g} ms in each iteration" in summary["model"]["coupling"]
 
 
 def test_the_strongly_coupled_tube_is_in_equilibrium_with_its_filler(strong):

@@ -281,6 +281,10 @@ class Coupling(Section):
     force_tolerance: float = Field(0.01, gt=0, le=1, description="strong: the DEM's wall forces against those the "
                                                                  "FEM carried, norm of the difference over the "
                                                                  "norm of the DEM's")
+    relax_fraction: float = Field(1.0, ge=0, le=1, description="strong: the least relaxation of each interface "
+                                                                "iteration after the increment's first, fraction of "
+                                                                "load.relax_time (its forces are checked against "
+                                                                "those the FEM carried either way)")
 
 
 class Die(Section):

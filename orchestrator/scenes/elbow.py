@@ -284,7 +284,8 @@ class ElbowScene(Coupled, FillerScene):
                 solved = self.fem.snapshot()
                 self.fem.set_displacement(accelerate.next_input(relaxed_on, self.fem.displacement()))
             self.follow_tube(wall, self.fem.wall())
-            state = self.relax(f"{label}, interface iteration {len(rows) + 1}")
+            state = self.relax(f"{label}, interface iteration {len(rows) + 1}",
+                               c.relax_fraction * self.case.load.relax_time)
             previous = wall
         if solved is not None:           # the tube as its last FEM solve left it
             self.fem.restore(solved)

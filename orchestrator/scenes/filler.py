@@ -262,11 +262,12 @@ class FillerScene:
         state.update(converged=result["converged"], steps=result["steps"])
         return state
 
-    def relax(self, label: str) -> dict:
-        """An increment's relaxation: at least load.relax_time, at most dem.max_settle_time
-        (or relax_time, if longer), then checked (:meth:`check`)."""
+    def relax(self, label: str, least: float | None = None) -> dict:
+        """An increment's relaxation: at least ``least`` (s; default load.relax_time), at
+        most dem.max_settle_time (or load.relax_time, if longer), then checked (:meth:`check`)."""
         load = self.case.load
-        state = self.settle(label, min_time=load.relax_time, max_time=max(load.relax_time, self.case.dem.max_settle_time))
+        least = load.relax_time if least is None else least
+        state = self.settle(label, min_time=least, max_time=max(load.relax_time, self.case.dem.max_settle_time))
         self.check(label, state)
         return state
 
