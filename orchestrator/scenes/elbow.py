@@ -43,6 +43,7 @@ from orchestrator.scenes.coupled import Coupled
 from orchestrator.scenes.filler import FillerScene, SceneError, friction_mobilisation
 
 PRECOMPRESS_STEPS = 20
+PRECOMPRESS_BACKOUT = 0.6   # ball diameters the punch face may back out of the tube's end to release the fill
 PRELOAD_SOLVES = 8      # FEM solves at stroke 0 at most, until the tube carries the filler's forces
 PRELOAD_TOLERANCE = 0.03  # to this share (preload_tube: the first increment gains little below)
 SECANT_MOTION = 1e-8    # m: the front plug's least motion between iterations for a column secant
@@ -147,7 +148,10 @@ class ElbowScene(Coupled, FillerScene):
         """Push the punch face into the tube until the filler's axial stress on it is
         load.filler_pressure (±5 %), as the filler is pressed before bending. Steps on
         the measured stiffness of the column, each at most load.follow_fraction ball
-        diameters per wall update, then a settle."""
+        diameters per wall update, then a settle. Where the fill is tighter than that
+        pressure the face backs out of the tube's end, at most PRECOMPRESS_BACKOUT ball
+        diameters: through a wider gap balls escape (the default elbow at 0.9 diameters
+        lost 3), which stops the run, naming the cause."""
         load, p = self.case.load, self.case.particles
         target = load.filler_pressure * math.pi * self.case.tube.bore_radius ** 2
         if target <= 0:
@@ -157,7 +161,10 @@ class ElbowScene(Coupled, FillerScene):
             if abs(force - target) <= 0.05 * target:
                 break
             step = 0.5 * p.diameter if stiffness is None else (target - force) / stiffness
-            step = float(np.clip(step, -0.5 * p.diameter, 0.5 * p.diameter))
+            step = float(np.clip(step, max(-0.5 * p.diameter, -PRECOMPRESS_BACKOUT * p.diameter - self.plug_offset),
+                                 0.5 * p.diameter))
+            if abs(step) < 1e-9 * p.diameter:     # backed out as far as the balls stay in
+                break
             moves = max(1, math.ceil(abs(step) / (load.follow_fraction * p.diameter)))
             for _ in range(moves):
                 self.plug_offset += step / moves
@@ -169,7 +176,17 @@ class ElbowScene(Coupled, FillerScene):
             force = new
             self.say(f"precompress: punch face {self.plug_offset * 1e3:.3f} mm into the tube, filler force "
                      f"{force:.4g} N (target {target:.4g} N)")
+        if abs(force - target) > 0.05 * target:
+            self.say(f"warning: precompress: the filler force {force:.4g} N is not within 5 % of its target "
+                     f"{target:.4g} N (load.filler_pressure), the punch face {self.plug_offset * 1e3:.3f} mm into "
+                     "the tube")
         self.precompression = {"offset_m": self.plug_offset, "force_N": force, "target_N": target}
+        lost = self.case.particle_count - self.dem.lmp.natoms
+        if lost > 0:        # the bed's ids are no longer 1..N: nothing after this could use them
+            raise SceneError(f"precompress: {lost} of {self.case.particle_count} balls left the tube through the gap "
+                             f"behind the punch face, {-self.plug_offset * 1e3:.3f} mm out of the tube's end to bring "
+                             f"the filler force down to {force:.4g} N (target {target:.4g} N, load.filler_pressure): "
+                             "the fill packs the tube tighter than that pressure (lower particles.fill_fraction)")
 
     def preload_tube(self) -> dict:
         """The pressed filler's forces on the tube before the punch moves: FEM solves at
