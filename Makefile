@@ -28,7 +28,17 @@ $(STAMP): Makefile
 	@$(PYTHON) -c "import dolfinx, gmsh, meshio, mpi4py, h5py, scipy, matplotlib, pint, pydantic, pytest, xdist"
 	@mkdir -p .cache && touch $@
 
-run: elbow
+# The default elbow on the cores free now (the cores less the load average, at least 1): mpirun with 2 or
+# more, else serial; it says which. `make elbow` is always serial, `make run RUN_NP=1` too.
+run: setup
+	@np=$${RUN_NP:-$$($(PYTHON) -c "import os; n = os.cpu_count(); print(max(1, min(n, round(n - os.getloadavg()[0]))))")}; \
+	if [ "$$np" -gt 1 ]; then \
+	  echo "make run: cases/elbow.toml on $$np MPI ranks ($$(getconf _NPROCESSORS_ONLN) cores, load $$(cut -d' ' -f1 /proc/loadavg)); serial: make elbow"; \
+	  mpirun -np $$np $(PYTHON) -m orchestrator run cases/elbow.toml --out runs/elbow; \
+	else \
+	  echo "make run: cases/elbow.toml serial ($$(getconf _NPROCESSORS_ONLN) cores, load $$(cut -d' ' -f1 /proc/loadavg); MPI ranks when 2 or more are free)"; \
+	  $(PYTHON) -m orchestrator run cases/elbow.toml --out runs/elbow; \
+	fi
 
 settle: setup
 	$(PYTHON) -m orchestrator run cases/settle.toml --out runs/settle
@@ -39,8 +49,8 @@ compress: setup
 bulge: setup
 	$(PYTHON) -m orchestrator run cases/bulge.toml --out runs/bulge
 
-# Push-bending to a 90° elbow (coarse: 10,064 balls in the half model, 32 elements around; about 50 min
-# serial on this machine, 26 min on 2 ranks with `make elbow-mpi`).
+# Push-bending to a 90° elbow, serial (9,812 Hertz balls in the half model, 32 elements around, strongly
+# coupled: hours; docs/performance.md).
 elbow: setup
 	$(PYTHON) -m orchestrator run cases/elbow.toml --out runs/elbow
 
