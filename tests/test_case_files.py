@@ -188,3 +188,8 @@ def test_an_elbow_too_coarse_for_the_softening_branch_is_warned_naming_fem_along
     data["fem"].update(along=181, element="selective")
     fine = softening_resolution(parse_case(data))
     assert fine["warning"] is None and fine["element_along_mm"] <= fine["limit_mm"]
+
+
+def test_bench_solve_refuses_a_repeat_count_out_of_range():
+    r = cli("bench-solve", "--repeats", "0")
+    assert r.returncode == 2 and "--repeats = 0: allowed 1..100" in r.stderr and "Traceback" not in r.stderr

@@ -21,7 +21,6 @@ import argparse
 import dataclasses
 import json
 import statistics
-import sys
 import time
 from pathlib import Path
 
@@ -65,8 +64,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=OUT)
     a = ap.parse_args(argv)
     if not 1 <= a.repeats <= 100:
-        print(f"bench-solve: --repeats = {a.repeats} is outside 1..100", file=sys.stderr)
-        return 2
+        ap.error(f"--repeats = {a.repeats}: allowed 1..100")
     comm = MPI.COMM_WORLD
     say = (lambda s: print(s, flush=True)) if comm.rank == 0 else (lambda s: None)
     meta = a.packings / f"{PACKING}-{BORE}.json"
@@ -78,7 +76,7 @@ def main(argv=None) -> int:
         return 0
     if not meta.is_file():
         say(f"bench-solve: no prepared packing {meta}: run `python3 -m orchestrator bench-solve` on one process first")
-        return 2
+        return 1
     prepared = json.loads(meta.read_text())
     case = parse_case(bench.case_for(PACKING, BORE, mode="eq3.2"))
     scene = CompressScene(case, bench.BASE_CASE, a.out / "scene")
