@@ -32,13 +32,10 @@ $(STAMP): Makefile
 # more, else serial; it says which. `make elbow` is always serial, `make run RUN_NP=1` too.
 run: setup
 	@np=$${RUN_NP:-$$($(PYTHON) -c "import os; n = os.cpu_count(); print(max(1, min(n, round(n - os.getloadavg()[0]))))")}; \
-	if [ "$$np" -gt 1 ]; then \
-	  echo "make run: cases/elbow.toml on $$np MPI ranks ($$(getconf _NPROCESSORS_ONLN) cores, load $$(cut -d' ' -f1 /proc/loadavg)); serial: make elbow"; \
-	  mpirun -np $$np $(PYTHON) -m orchestrator run cases/elbow.toml --out runs/elbow; \
-	else \
-	  echo "make run: cases/elbow.toml serial ($$(getconf _NPROCESSORS_ONLN) cores, load $$(cut -d' ' -f1 /proc/loadavg); MPI ranks when 2 or more are free)"; \
-	  $(PYTHON) -m orchestrator run cases/elbow.toml --out runs/elbow; \
-	fi
+	launch=; how="serial; MPI ranks when 2 or more are free"; \
+	if [ "$$np" -gt 1 ]; then launch="mpirun -np $$np"; how="on $$np MPI ranks; serial: make elbow"; fi; \
+	echo "make run: cases/elbow.toml $$how ($$(getconf _NPROCESSORS_ONLN) cores, load $$(cut -d' ' -f1 /proc/loadavg))"; \
+	$$launch $(PYTHON) -m orchestrator run cases/elbow.toml --out runs/elbow
 
 settle: setup
 	$(PYTHON) -m orchestrator run cases/settle.toml --out runs/settle
