@@ -8,8 +8,11 @@ from __future__ import annotations
 
 import json
 import os
+import queue
 import signal
 import subprocess
+import threading
+import time
 import tomllib
 
 import h5py
@@ -43,20 +46,36 @@ def start(case, out):
                             start_new_session=True)
 
 
-def kill_after(case, out, marker: str, delay: float) -> str:
+def kill_after(case, out, marker: str, delay: float, before: str) -> str:
     """Start a run, SIGKILL its process group ``delay`` s after a line containing
-    ``marker``; its output until then."""
+    ``marker``, or at once on a line containing ``before`` if that comes first; its
+    output until then."""
     proc = start(case, out)
-    seen = []
-    for line in proc.stdout:
-        seen.append(line)
-        if marker in line:
+    lines: queue.Queue = queue.Queue()
+
+    def read():
+        for line in proc.stdout:
+            lines.put(line)
+        lines.put(None)
+
+    reader = threading.Thread(target=read, daemon=True)
+    reader.start()
+    seen, deadline = [], None
+    while True:
+        timeout = None if deadline is None else max(0.0, deadline - time.monotonic())
+        try:
+            line = lines.get(timeout=timeout)
+        except queue.Empty:
             break
-    try:
-        proc.wait(timeout=delay)
-    except subprocess.TimeoutExpired:
+        if line is None or (deadline is not None and before in line):
+            break
+        seen.append(line)
+        if deadline is None and marker in line:
+            deadline = time.monotonic() + delay
+    if proc.poll() is None:
         os.killpg(proc.pid, signal.SIGKILL)
     proc.wait()
+    reader.join()
     proc.stdout.close()
     return "".join(seen)
 
@@ -104,7 +123,8 @@ def short_case(tmp_path_factory):
 
 # Where each run is killed: after increment k's record line (before its checkpoint is
 # written) plus a delay drawn once from a seeded generator, so a kill lands anywhere from
-# the checkpoint's writing to the middle of the next increment.
+# the checkpoint's writing to the middle of the next increment; at the latest on the next
+# increment's record line, before the next checkpoint.
 KILLS = [(k, float(d)) for k, d in zip((1, 2, 3), np.random.default_rng(7).uniform(0.0, 3.0, 3))]
 
 
@@ -112,7 +132,8 @@ KILLS = [(k, float(d)) for k, d in zip((1, 2, 3), np.random.default_rng(7).unifo
 def test_a_killed_run_resumes_to_the_uninterrupted_result(short_case, increment, delay):
     case, folder = short_case
     out = folder / f"killed-{increment}"
-    kill_after(case, out, f"stroke {STEP_MM * increment:.2f} mm, bend", delay)
+    kill_after(case, out, f"stroke {STEP_MM * increment:.2f} mm, bend", delay,
+               before=f"stroke {STEP_MM * (increment + 1):.2f} mm, bend")
     point = checkpoint.latest(out)
     assert increment - 1 <= point.increment <= increment + 1 and point.increment < INCREMENTS
     r = assert_resumes_to_the_reference(case, out, folder)
