@@ -42,6 +42,13 @@ def _parser() -> argparse.ArgumentParser:
     c.add_argument("--table", type=Path, default=None,
                    help="also a JSON table by accelerator mode: wall_time_s, cpu_time_min, forming_force_N "
                         "(e.g. table.json)")
+    p = sub.add_parser("report", help="an elbow run's increments as a table (Markdown)",
+                       description="Print an elbow run's increments as one Markdown table (stroke, bend, "
+                                   "forming force, ovality, thickness, energy residual, die penetration, "
+                                   "wrinkle, interface solves, wall time), running or finished.")
+    p.add_argument("run", type=Path, help="run folder (with summary.json, history.h5, checkpoint/)")
+    p.add_argument("--every", type=int, default=1, help="every N-th increment and the last (default 1)")
+    p.add_argument("--out", type=Path, default=None, help="also write the table to this file")
     t = sub.add_parser("tradeoff", help="sweep settings of a case: wall time against error, Pareto plot",
                        description="Run a case with settings varied one at a time around their finest "
                                    "values (and all at their coarsest), measure wall time and the error "
@@ -191,6 +198,23 @@ def _setting(text: str):
         return text
 
 
+def _run_report(a) -> int:
+    from orchestrator.report import ReportError, markdown
+    if a.every < 1:
+        _report(f"report: --every {a.every}: must be 1 or more")
+        return EXIT_BAD_INPUT
+    try:
+        text = markdown(a.run, a.every)
+    except ReportError as e:
+        _report(f"report: {e}")
+        return EXIT_BAD_INPUT
+    print(text, end="")
+    if a.out is not None:
+        a.out.parent.mkdir(parents=True, exist_ok=True)
+        a.out.write_text(text)
+    return EXIT_OK
+
+
 def _tradeoff(a) -> int:
     from orchestrator.studies.tradeoff import report, sweep
 
@@ -295,6 +319,8 @@ def main(argv=None) -> int:
                   f"{r['final_piston_force_N']:.4g} N ({100 * r['force_difference_vs_first']:+.2f} % vs the first)")
         print(f"wrote {a.out} and {a.out.with_suffix('.json')}")
         return EXIT_OK
+    if a.cmd == "report":
+        return _run_report(a)
     if a.cmd == "tradeoff":
         return _tradeoff(a)
     if a.cmd == "extremes":

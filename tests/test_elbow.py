@@ -112,6 +112,29 @@ def test_elbow_writes_what_a_forming_engineer_reads(elbow):
         assert (out / f).is_file(), f
 
 
+def test_report_tables_the_runs_increments(elbow, tmp_path):
+    """``orchestrator report DIR``: one row per increment with the history's forming force
+    and stroke, the wrinkle indicator over the case's wall thickness; the table written
+    with --out; a folder without a run refused with exit 2, no traceback."""
+    from conftest import cli
+    from orchestrator.output import read_history
+
+    _, summary, out, *_ = elbow
+    r = cli("report", out, "--out", tmp_path / "table.md")
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith(f"{out}: completed, 2 increments") and (tmp_path / "table.md").read_text() == r.stdout
+    rows = [line.split(" | ") for line in r.stdout.splitlines() if line.startswith("| ") and line[2].isdigit()]
+    h = read_history(out / "history.h5")
+    assert [int(row[0][2:]) for row in rows] == [1, 2]
+    for row, stroke, force, wrinkle in zip(rows, h["stroke"], h["piston_force"], h["wrinkle_mm"]):
+        assert float(row[1].split()[0]) == pytest.approx(stroke / MM, abs=0.005)
+        assert float(row[3].split()[0]) == pytest.approx(force / 1e3, abs=0.005)
+        assert float(row[9]) == pytest.approx(wrinkle / 0.3, abs=0.005)     # t = 0.3 mm
+    for bad in (tmp_path, out / "plots"):
+        r = cli("report", bad)
+        assert r.returncode == 2 and "no summary.json" in r.stderr and "Traceback" not in r.stderr
+
+
 def test_the_tube_is_in_equilibrium_with_its_loads(elbow):
     """Punch (virtual work) + die + leading plug + particle and front-plug forces + the stiffness predictor's
     force sum to zero along the punch axis, to the Newton tolerance."""
