@@ -329,10 +329,11 @@ class Tube:
 
         ``path``: the sub-steps of an earlier solve of this increment from the same state
         (Increment.path), when only the loads changed since (a strongly coupled
-        increment's re-solve): each sub-step goes to the same fraction, begins at that
-        solve's displacement there and converges to the same absolute tolerance; a
-        cutback leaves the path. The elbow's re-solves took 16-35 Newton iterations
-        from the rate extrapolation."""
+        increment's re-solve): each sub-step goes to the same fraction, begins where this
+        solve's last sub-step ended plus that solve's displacement (and plug travel) over
+        the sub-step, and converges to the same absolute tolerance; a cutback leaves the
+        path. The elbow's re-solves took 16-35 Newton iterations from the rate
+        extrapolation."""
         t0 = time.perf_counter()
         s = self.setup
         inc = Increment(self.stroke, False, 0, 0, 0, 0.0)
@@ -342,6 +343,7 @@ class Tube:
         step = 1.0 if span == 0 else s.first_step if self._substep is None else min(1.0, 1.5 * self._substep / span)
         done, cuts = 0.0, 0                      # fraction of the increment reached, cutbacks in a row
         path = list(path or [])
+        prior = (u0, None if self.plug is None else self.plug.value)   # where the earlier solve's sub-step began
         while done < 1.0:
             part = 1.0 if done + step > 1.0 - 1e-12 else done + step
             guess = path.pop(0) if path else None
@@ -356,10 +358,13 @@ class Tube:
             if guess is None:
                 self.solid.u.x.array[:] += self._rate * (target - self.stroke)
             else:
-                self.solid.u.x.array[:] = guess.u
+                self.solid.u.x.array[:] += guess.u - prior[0]
             if self.plug is not None:
                 station = self.plug.value
-                self.plug.set(station + self._plug_rate * (target - self.stroke) if guess is None else guess.station)
+                self.plug.set(station + (self._plug_rate * (target - self.stroke) if guess is None
+                                         else guess.station - prior[1]))
+            if guess is not None:
+                prior = (guess.u, guess.station)
             self._predicted.x.array[:] = self.solid.u.x.array if self._anchor is None else \
                 u0 + part * (self._anchor - u0)
             self.punch.x.array[:] = target

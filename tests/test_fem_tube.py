@@ -122,7 +122,8 @@ def test_a_re_solve_begun_on_the_last_path_ends_where_a_cold_one_does():
     from its start under 1 % more load: begun on the first solve's sub-steps (the strong
     coupling's re-solve) it takes the same sub-steps without a cutback, in fewer Newton
     iterations than the first solve (a cold re-solve: 4 cutbacks, 92 iterations against
-    14), and ends where the cold one does but for the friction's path (1e-4)."""
+    15; the first solve 35), and ends where the cold one does but for the friction's path
+    (1e-4)."""
     blank = Blank(15.0, 0.3, 30.0, around=16, along=6, half=True)
     ri, ro = blank.inner_radius, blank.outer_radius
     gap = 0.5 * P * ri ** 2 / (E * (ro ** 2 - ri ** 2)) * 2 * ro

@@ -276,7 +276,7 @@ class ElbowScene(Coupled, FillerScene):
         interface did not reach the coupling section's tolerances."""
         c = self.case.coupling
         tolerance = c.displacement_tolerance * self.fem.thickness_mm
-        rows, previous, solved = [], None, None
+        rows, previous, solved, omega = [], None, None, ""
         self.front_state = None
         kind = {"aitken": InterfaceAitken, "iqn-ils": InterfaceQuasiNewton}.get(c.acceleration)
         accelerate = kind(self.fem.dot) if kind else None
@@ -288,7 +288,7 @@ class ElbowScene(Coupled, FillerScene):
             converged = mismatch <= c.force_tolerance and not change > tolerance
             rows.append({"force_mismatch": mismatch, "wall_change_mm": change})
             self.say(f"  interface {len(rows)}: force mismatch {100 * mismatch:.3g} % (tolerance "
-                     f"{100 * c.force_tolerance:g} %), wall change {change:.3g} mm (tolerance {tolerance:.3g} mm)")
+                     f"{100 * c.force_tolerance:g} %), wall change {change:.3g} mm (tolerance {tolerance:.3g} mm){omega}")
             if converged or len(rows) >= c.max_iterations:
                 break
             self.load_filler(state, anchored=True)
@@ -300,6 +300,8 @@ class ElbowScene(Coupled, FillerScene):
             if accelerate is not None:   # the filler next relaxes against the accelerated wall
                 solved = self.fem.snapshot()
                 self.fem.set_displacement(accelerate.next_input(relaxed_on, self.fem.displacement()))
+                if c.acceleration == "aitken":
+                    omega = f", against a wall relaxed with Aitken's ω = {accelerate.omega:.3g}"
             self.follow_tube(wall, self.fem.wall())
             state = self.relax(f"{label}, interface iteration {len(rows) + 1}",
                                c.relax_fraction * self.case.load.relax_time)
