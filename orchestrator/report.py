@@ -21,8 +21,9 @@ COLUMNS = ("increment", "stroke", "bend", "forming force", "of it the filler", "
            "energy residual", "die penetration / t", "wrinkle / t", "FEM solves (final mismatch)", "wall time")
 
 
-def rows(folder: Path) -> tuple[list[list[str]], dict]:
-    """The table's rows (strings, one per increment) and the run's summary."""
+def rows(folder: Path) -> tuple[list[list[str]], dict, bool]:
+    """The table's rows (strings, one per increment), the run's summary, and whether an
+    increment's interface ended above its tolerances."""
     summary, history = folder / "summary.json", folder / "history.h5"
     for f in (summary, history):
         if not f.is_file():
@@ -52,18 +53,18 @@ def rows(folder: Path) -> tuple[list[list[str]], dict]:
                     f"{100 * h['energy_relative_residual'][k]:.1f} %",
                     f"{h['max_die_penetration_mm'][k] / thickness_mm:.3f}", f"{h['wrinkle_mm'][k] / thickness_mm:.2f}",
                     solves, f"{times[k]:.0f} s"])
-    return out, s
+    return out, s, "interface_converged" in h and not h["interface_converged"].all()
 
 
 def markdown(folder: Path, every: int = 1) -> str:
     """The run's status line, then the table: every ``every``-th increment and the last."""
-    table, s = rows(folder)
+    table, s, starred = rows(folder)
     keep = sorted(set(range(every - 1, len(table), every)) | {len(table) - 1})
     lines = [f"{folder}: {s['status']}" + (f" ({s['reason']})" if s.get("reason") else "")
              + f", {s.get('increments_done', len(table))} increments, {s.get('wall_time_s', np.nan):.0f} s on "
              f"{s.get('mpi_ranks', 1)} rank(s)", "",
              "| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
     lines += ["| " + " | ".join(table[k]) + " |" for k in keep]
-    if any(r[-2].split(" ")[0].endswith("*") for r in table):
+    if starred:
         lines += ["", "(*: the interface did not reach its tolerances in the FEM solves allowed)"]
     return "\n".join(lines) + "\n"

@@ -300,7 +300,7 @@ class ElbowScene(Coupled, FillerScene):
             if accelerate is not None:   # the filler next relaxes against the accelerated wall
                 solved = self.fem.snapshot()
                 self.fem.set_displacement(accelerate.next_input(relaxed_on, self.fem.displacement()))
-                if c.acceleration == "aitken":
+                if isinstance(accelerate, InterfaceAitken):
                     omega = f", against a wall relaxed with Aitken's ω = {accelerate.omega:.3g}"
             self.follow_tube(wall, self.fem.wall())
             state = self.relax(f"{label}, interface iteration {len(rows) + 1}",
