@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from adapters.fem import MM
+from orchestrator.accelerator.stiffness import condensed_stiffness
 from orchestrator.case import parse_case
 from tests.test_elbow import ROOT, STEP_MM, small_elbow
 
@@ -21,6 +22,7 @@ def strong(tmp_path_factory, request):
     stiffness in the FEM, or against Aitken's relaxation of it with the local springs
     (the default) and the interface iterations relaxed to the tolerance only (as the
     elbow cases)."""
+    from orchestrator.scenes import elbow
     from orchestrator.stage import Stage
 
     acceleration, tangent, relax = request.param
@@ -29,9 +31,14 @@ def strong(tmp_path_factory, request):
                                            "tangent": tangent, "relax_fraction": relax})
     data["load"].update(stroke=f"{STEP_MM} mm", increments=1)
     stage = Stage(parse_case(data), ROOT / "cases" / "elbow-small.toml", tmp_path_factory.mktemp("strong"))
-    stage.initialise()
-    stage.scene.increment(1, STEP_MM * MM)
+    condensations = []
+    with pytest.MonkeyPatch.context() as patch:       # count the column's condensations
+        patch.setattr(elbow, "condensed_stiffness",
+                      lambda *a, **k: condensations.append(1) or condensed_stiffness(*a, **k))
+        stage.initialise()
+        stage.scene.increment(1, STEP_MM * MM)
     stage.increment_done(1)
+    stage.scene.column_condensations = len(condensations)
     return stage.scene, stage.finalise()
 
 
@@ -53,6 +60,17 @@ def test_the_interface_iterations_bring_the_fem_and_the_dem_together(strong):
     assert summary["model"]["coupling"].startswith("strong")
     assert scene.column[0] > 0 and scene.column[1] > 0     # the filler column's stiffness and force on the front plug
 
+
+def test_the_column_is_condensed_once_per_load_change(strong):
+    """The column's network condensation, which within an increment only caps its secant,
+    is made once per load change, not per FEM solve: at the preload's first anchored solve
+    (if it has one), after the preload and after the increment; the increment's last one is the column the
+    next increment starts from."""
+    scene, _ = strong
+    preload = scene.precompression["tube_solves"]        # its anchored solves: all but the last
+    assert preload + scene.interfaces[-1]["iterations"] > 3
+    assert scene.column_condensations == 2 + (preload > 1)
+    assert scene.column[0] == scene.column_network
 
 def test_an_interface_iteration_relaxes_at_least_its_share_of_relax_time(strong):
     """The increment's first relaxation lasts at least load.relax_time, each interface

@@ -83,6 +83,7 @@ class ElbowScene(Coupled, FillerScene):
     interfaces: list = []      # strong: each increment's iterations (replaced, never mutated)
     front_state = None         # strong: (front section's position along the tube (m), column force (N)), last iteration
     secant = None              # strong: the column's last secant stiffness (N/m), column_secant
+    column_network = None      # strong: the column's stiffness (N/m) the network condensed last
 
     def open(self, point=None):
         """The tube, the walls on its inner wall and LIGGGHTS."""
@@ -330,7 +331,8 @@ class ElbowScene(Coupled, FillerScene):
         force = self.fem.set_wall_loads(walls, tube)
         self.fem.add_plug_load(walls, self.dem.wall_index("front"), self.fem.wall().frames()[0][-1])
         if self.strong and anchored is not None:
-            self.tangent, self.column, network = self.filler_stiffness(state)
+            fresh = not anchored or self.column_network is None
+            self.tangent, self.column, network = self.filler_stiffness(state, column=fresh)
             if anchored:
                 self.column = (self.column_secant(self.column), self.column[1])
             self.fem.set_filler_tangent(walls, tube, self.tangent, anchored, front=self.column,
@@ -356,7 +358,8 @@ class ElbowScene(Coupled, FillerScene):
         return stiffness if self.secant is None else self.secant
 
     @phase("filler tangent")
-    def filler_stiffness(self, state: dict) -> tuple[np.ndarray, tuple[float, float], tuple | None]:
+    def filler_stiffness(self, state: dict,
+                         column: bool = True) -> tuple[np.ndarray, tuple[float, float], tuple | None]:
         """The filler's stiffness on the tube in the state ``state``: each wall contact's
         along its normal (N/m, :func:`orchestrator.accelerator.stiffness.wall_stiffness`);
         the filler column's against the front plug's motion along the tube with its
@@ -367,7 +370,9 @@ class ElbowScene(Coupled, FillerScene):
         coupling.tangent = "network" the network condensed on the tube wall's contacts,
         (their unit normals (w, 3), r (w,) m → N,
         :class:`orchestrator.accelerator.stiffness.WallCondensation`), else None.
-        Symmetry walls at their own stiffness."""
+        Symmetry walls at their own stiffness. Without ``column`` the column's stiffness is
+        the one condensed last (:attr:`column_network`: once per increment, where the
+        interface iterations use it as the secant's cap), its force this state's."""
         pairs, walls, mat, dem = state["pairs"], state["walls"], self.contact, self.dem
         symmetry = dem.wall_index(SYMMETRY_WALL) if SYMMETRY_WALL in dem.walls else None
         factor, _ = mat.walls(walls.mesh, symmetry)
@@ -394,9 +399,11 @@ class ElbowScene(Coupled, FillerScene):
             network = (normal, condensed)
         axis = self.fem.wall().frames()[1][-1][:, 0]
         on_front = walls.mesh == dem.wall_index("front")
-        front = np.r_[np.zeros(len(pairs), bool), on_front][net.rows]
-        column = condensed_stiffness(net, np.where(front[:, None], axis, 0.0), rotations=mat.frictional, balls=balls)
-        return contacts, (column, float(walls.force[on_front].sum(axis=0) @ -axis)), network
+        if column:
+            front = np.r_[np.zeros(len(pairs), bool), on_front][net.rows]
+            self.column_network = condensed_stiffness(net, np.where(front[:, None], axis, 0.0),
+                                                      rotations=mat.frictional, balls=balls)
+        return contacts, (self.column_network, float(walls.force[on_front].sum(axis=0) @ -axis)), network
 
     def check_limits(self, row: dict):
         """Stop the run (a SceneError naming the cause) where the increment just recorded
@@ -538,6 +545,7 @@ class ElbowScene(Coupled, FillerScene):
         self.precompression, self.account = values["precompression"], Account(**values["account"])
         self.limits_passed, self.interfaces = values["limits_passed"], values["interfaces"]
         self.column = tuple(values["column"])
+        self.column_network = self.column[0]      # a checkpoint's column is the network's (load_filler)
         self.secant = values.get("secant")        # the column's; a checkpoint of an earlier version has none
         self.walls = WallContacts(**{f.name: arrays[f"walls.{f.name}"] for f in fields(WallContacts)})
         self.tangent = arrays["tangent"]
