@@ -15,10 +15,10 @@ Isotropic hardening is Swift's σy(ε̄p) = K (ε0 + ε̄p)^n with ε0 = (σ0/K)
 Newton to round-off.
 
 Everything is vectorised over points: F (k, 3, 3) → first Piola–Kirchhoff P (k, 3, 3).
-The consistent tangent dP/dF is the exact derivative of that update: in closed form at
-the points that stay elastic, by the complex step (Im P(F + ih E_ij)/h, no cancellation)
-where the return map is active, so no hand-derived plastic tangent can disagree with the
-stress (tests check the closed form against the complex step).
+The consistent tangent dP/dF is the exact derivative of that update, in closed form at
+the points that stay elastic and at those where the return map is active; the complex
+step of the update (Im P(F + ih E_ij)/h, no cancellation) is the independent route the
+tests check both closed forms against.
 """
 from __future__ import annotations
 
@@ -212,17 +212,21 @@ def stored_energy(steel: Steel, model: str, F: np.ndarray, state: State, volumet
     return 0.25 * K * (J ** 2 - 1) - 0.5 * K * np.log(J) + 0.5 * mu * (np.trace(be, axis1=1, axis2=2) - free)
 
 
-def elastic_tangent(steel: Steel, model: str, F: np.ndarray, state: State, volumetric: bool = True) -> np.ndarray:
+def elastic_tangent(steel: Steel, model: str, F: np.ndarray, state: State, volumetric: bool = True,
+                    shear: np.ndarray | None = None) -> np.ndarray:
     """A = dP/dF (k, 3, 3, 3, 3) of :func:`update` where no point yields: Hooke's
     K δij δkl + 2μ (sym − ⅓ δij δkl) (small strain), or with b̄ = J^(−2/3) F C̄p⁻¹ Fᵀ,
     τ = ½K(J² − 1) I + μ dev b̄ and P = τ F⁻ᵀ (finite strain):
     ∂P_ij/∂F_kl = ∂τ_ia/∂F_kl (F⁻ᵀ)_aj − τ_ia (F⁻ᵀ)_al (F⁻ᵀ)_kj, where
     ∂b̄_ia/∂F_kl = −⅔ (F⁻ᵀ)_kl b̄_ia + J^(−2/3) (δik M_al + δak M_il), M = F C̄p⁻¹:
-    outer products of 3 × 3 matrices per point."""
-    K, mu, eye = (steel.bulk if volumetric else 0.0), steel.shear, np.eye(3)
+    outer products of 3 × 3 matrices per point. ``shear`` (k,) MPa: μ per point in place
+    of steel.shear (the deviatoric part is linear in μ; :func:`plastic_tangent`)."""
+    K, eye = (steel.bulk if volumetric else 0.0), np.eye(3)
+    mu = steel.shear if shear is None else shear[:, None, None]
     if model not in FINITE:
         sym = 0.5 * (np.einsum("ik,jl->ijkl", eye, eye) + np.einsum("il,jk->ijkl", eye, eye))
         vol = np.einsum("ij,kl->ijkl", eye, eye)
+        mu = mu if shear is None else mu[..., None, None]
         return np.broadcast_to(K * vol + 2 * mu * (sym - vol / 3), F.shape + (3, 3)).copy()
     J, Finv = _det_inv(F)
     H = np.swapaxes(Finv, 1, 2)
@@ -238,8 +242,44 @@ def elastic_tangent(steel: Steel, model: str, F: np.ndarray, state: State, volum
             + np.einsum("im,klj->kijml", eye, mu * c * np.swapaxes(M, 1, 2) @ H))
 
 
+def plastic_tangent(steel: Steel, model: str, F: np.ndarray, state: State, volumetric: bool = True) -> np.ndarray:
+    """A = dP/dF (k, 3, 3, 3, 3) of :func:`update` where every point's return map is
+    active. The update scales the trial deviator, s = β s_tr with β = 1 − 2μ̄Δγ/q,
+    q = |s_tr|, so A is the elastic tangent with the shear modulus βμ
+    (:func:`elastic_tangent`) plus (s_tr F⁻ᵀ) ⊗ ∂β/∂F. From the return equation
+    q − 2μ̄Δγ − √⅔ σy(ε̄p + √⅔ Δγ) = 0, with D = 2μ̄ + ⅔ σy':
+    ∂β = −2 [(Δγ/q)(1 − 2μ̄/D) ∂μ̄ + μ̄ (1/(qD) − Δγ/q²) ∂q]; finite strain
+    μ̄ = μ tr b̄/3, ∂q/∂F = −⅔ q F⁻ᵀ + 2μ J^(−2/3) n F C̄p⁻¹ (n = s_tr/q); small strain
+    μ̄ = μ, ∂q/∂F = 2μ n, F⁻ᵀ the identity."""
+    mu = steel.shear
+    if model in FINITE:
+        J, Finv = _det_inv(F)
+        H = np.swapaxes(Finv, 1, 2)
+        c = (J ** (-2 / 3))[:, None, None]
+        M = F @ state.plastic
+        b = c * M @ np.swapaxes(F, 1, 2)
+        s_trial = mu * _dev(b)
+        mu_bar = mu * np.trace(b, axis1=1, axis2=2) / 3
+        dmu = mu / 3 * (-2 / 3 * np.trace(b, axis1=1, axis2=2)[:, None, None] * H + 2 * c * M)
+    else:
+        H = np.eye(3)
+        s_trial = 2 * mu * (_dev(0.5 * (F + np.swapaxes(F, 1, 2))) - state.plastic)
+        mu_bar, dmu = np.full(len(F), mu), 0.0
+    q = _norm(s_trial)
+    n = s_trial / q[:, None, None]
+    dg, _ = _radial_return(steel, s_trial, state.eps_p, 2 * mu_bar)
+    D = 2 * mu_bar + 2 / 3 * steel.hardening(state.eps_p + np.sqrt(2 / 3) * dg)
+    dq = -2 / 3 * q[:, None, None] * H + 2 * mu * c * n @ M if model in FINITE else 2 * mu * n
+    beta = 1 - 2 * mu_bar * dg / q
+    col = lambda x: x[:, None, None]  # noqa: E731
+    dbeta = -2 * (col(dg / q * (1 - 2 * mu_bar / D)) * dmu + col(mu_bar * (1 / (q * D) - dg / q ** 2)) * dq)
+    return (elastic_tangent(steel, model, F, state, volumetric, shear=beta * mu)
+            + np.einsum("kij,kml->kijml", s_trial @ H, dbeta))
+
+
 def complex_step_tangent(steel: Steel, model: str, F: np.ndarray, state: State, volumetric: bool = True) -> np.ndarray:
-    """A = dP/dF (k, 3, 3, 3, 3) of :func:`update` by the complex step, Im P(F + ih E_kl)/h."""
+    """A = dP/dF (k, 3, 3, 3, 3) of :func:`update` by the complex step, Im P(F + ih E_kl)/h:
+    the reference the closed forms are tested against."""
     A = np.empty(F.shape + (3, 3))
     for k in range(3):
         for l in range(3):
@@ -253,11 +293,11 @@ def tangent(steel: Steel, model: str, F: np.ndarray, state: State,
             volumetric: bool = True) -> tuple[np.ndarray, np.ndarray, State]:
     """(P, A = dP/dF (k, 3, 3, 3, 3) with A[:, i, j, k, l] = ∂P_ij/∂F_kl, trial state);
     ``volumetric`` as in :func:`update`. Closed form where the point stays elastic
-    (:func:`elastic_tangent`), the complex step of the return map where it yields."""
+    (:func:`elastic_tangent`), that of the return map where it yields (:func:`plastic_tangent`)."""
     P, trial = update(steel, model, F, state, volumetric)
     yields = trial.eps_p != state.eps_p
     A = np.empty(F.shape + (3, 3))
-    for part, of in ((~yields, elastic_tangent), (yields, complex_step_tangent)):
+    for part, of in ((~yields, elastic_tangent), (yields, plastic_tangent)):
         if part.any():
             A[part] = of(steel, model, F[part], State(state.plastic[part], state.eps_p[part]), volumetric)
     return P, A, trial

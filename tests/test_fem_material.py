@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from orchestrator.studies.fem_benchmarks import STAINLESS as STEEL, one_d_return_map, strain_cycle
-from fem.material import State, Steel, complex_step_tangent, elastic_tangent, tangent, update
+from fem.material import State, Steel, complex_step_tangent, elastic_tangent, plastic_tangent, tangent, update
 
 
 
@@ -69,25 +69,33 @@ def test_complex_step_tangent_matches_finite_differences(model):
         np.testing.assert_allclose(A[:, :, :, k, l], fd, rtol=1e-5, atol=1e-6 * STEEL.young)
 
 
+PERFECTLY_PLASTIC = Steel(young=STEEL.young, poisson=STEEL.poisson, yield_stress=250.0)
+
+
 @pytest.mark.parametrize("model", ["linear_elastic", "elastic", "small_strain_j2", "finite_strain_j2"])
 @pytest.mark.parametrize("volumetric", [True, False])
-def test_the_closed_form_elastic_tangent_is_the_complex_step(model, volumetric):
-    """At points that stay elastic after a plastic history (C̄p⁻¹ ≠ I, εp ≠ 0), the closed
-    form equals the complex step of the stress update to round-off; and the tangent of a
-    mix of yielding and elastic points takes each from its own route."""
+@pytest.mark.parametrize("steel", [STEEL, PERFECTLY_PLASTIC], ids=["swift", "perfectly_plastic"])
+def test_the_closed_form_tangents_are_the_complex_step(model, volumetric, steel):
+    """After a plastic history (C̄p⁻¹ ≠ I, εp ≠ 0), at points that stay elastic and at
+    points that yield, the closed forms equal the complex step of the stress update to
+    round-off; the tangent of the mix takes each point from its own form."""
     rng = np.random.default_rng(2)
     strain = 0.004 * rng.standard_normal((40, 3, 3))
-    _, state = update(STEEL, model, np.eye(3) + strain, State.initial(40, model))
+    _, state = update(steel, model, np.eye(3) + strain, State.initial(40, model))
     F = np.eye(3) + 1.5 * strain + 1e-4 * rng.standard_normal((40, 3, 3))
     F[::2] = np.eye(3) + 0.9 * strain[::2]                # every other point unloads elastically
-    _, A, trial = tangent(STEEL, model, F, state, volumetric)
+    _, A, trial = tangent(steel, model, F, state, volumetric)
     elastic = trial.eps_p == state.eps_p
-    assert elastic[::2].all() and (model in ("linear_elastic", "elastic") or not elastic[1::2].all())
-    reference = complex_step_tangent(STEEL, model, F, state, volumetric)
+    assert elastic[::2].all() and (model in ("linear_elastic", "elastic") or not elastic[1::2].any())
+    reference = complex_step_tangent(steel, model, F, state, volumetric)
     at = State(state.plastic[elastic], state.eps_p[elastic])
-    np.testing.assert_allclose(elastic_tangent(STEEL, model, F[elastic], at, volumetric), reference[elastic],
-                               rtol=0, atol=1e-12 * STEEL.young)
-    np.testing.assert_allclose(A, reference, rtol=0, atol=1e-12 * STEEL.young)
+    np.testing.assert_allclose(elastic_tangent(steel, model, F[elastic], at, volumetric), reference[elastic],
+                               rtol=0, atol=1e-12 * steel.young)
+    if model in ("small_strain_j2", "finite_strain_j2"):
+        yields = State(state.plastic[~elastic], state.eps_p[~elastic])
+        np.testing.assert_allclose(plastic_tangent(steel, model, F[~elastic], yields, volumetric),
+                                   reference[~elastic], rtol=0, atol=1e-12 * steel.young)
+    np.testing.assert_allclose(A, reference, rtol=0, atol=1e-12 * steel.young)
 
 
 def test_finite_strain_j2_is_objective():
