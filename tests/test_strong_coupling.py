@@ -61,6 +61,18 @@ def test_the_interface_iterations_bring_the_fem_and_the_dem_together(strong):
     assert scene.column[0] > 0 and scene.column[1] > 0     # the filler column's stiffness and force on the front plug
 
 
+def test_the_summary_splits_the_increments_work_into_first_and_later_iterations(strong):
+    """Each interface iteration's relaxation steps are the relaxation's own record, and the
+    summary's first/later split sums the increment's Newton iterations and steps."""
+    scene, summary = strong
+    record, interface = scene.interfaces[-1], summary["interface"]
+    relaxations = [r["steps"] for r in scene.relaxations if r["label"].startswith("increment 1")]
+    assert record["relax_steps"] == relaxations
+    assert len(record["newton_iterations"]) == record["iterations"] and record["newton_iterations"][0] > 0
+    for key in ("newton_iterations", "relax_steps"):
+        assert interface[key] == {"first": record[key][0], "later": sum(record[key][1:])}
+
+
 def test_the_column_is_condensed_once_per_load_change(strong):
     """The column's network condensation, which within an increment only caps its secant,
     is made once per load change, not per FEM solve: at the preload's first anchored solve

@@ -277,7 +277,7 @@ class ElbowScene(Coupled, FillerScene):
         interface did not reach the coupling section's tolerances."""
         c = self.case.coupling
         tolerance = c.displacement_tolerance * self.fem.thickness_mm
-        rows, previous, solved, omega = [], None, None, ""
+        rows, previous, solved, omega, iterations = [], None, None, "", fem["newton_iterations"]
         self.front_state = None
         kind = {"aitken": InterfaceAitken, "iqn-ils": InterfaceQuasiNewton}.get(c.acceleration)
         accelerate = kind(self.fem.dot) if kind else None
@@ -287,9 +287,11 @@ class ElbowScene(Coupled, FillerScene):
             mismatch = self.fem.filler_mismatch()
             change = math.nan if previous is None else float(np.abs(wall.points - previous.points).max())
             converged = mismatch <= c.force_tolerance and not change > tolerance
-            rows.append({"force_mismatch": mismatch, "wall_change_mm": change})
+            rows.append({"force_mismatch": mismatch, "wall_change_mm": change, "newton_iterations": iterations,
+                         "relax_steps": state["steps"]})
             self.say(f"  interface {len(rows)}: force mismatch {100 * mismatch:.3g} % (tolerance "
-                     f"{100 * c.force_tolerance:g} %), wall change {change:.3g} mm (tolerance {tolerance:.3g} mm){omega}")
+                     f"{100 * c.force_tolerance:g} %), wall change {change:.3g} mm (tolerance {tolerance:.3g} mm){omega}; "
+                     f"its FEM solve {iterations} Newton iterations, its relaxation {state['steps']} steps")
             if converged or len(rows) >= c.max_iterations:
                 break
             self.load_filler(state, anchored=True)
@@ -298,6 +300,7 @@ class ElbowScene(Coupled, FillerScene):
             resolved = self.advance_tube(stroke, time.perf_counter(), again=True)
             for key in ("newton_iterations", "cutbacks", "time_s"):
                 fem[key] += resolved[key]
+            iterations = resolved["newton_iterations"]
             if accelerate is not None:   # the filler next relaxes against the accelerated wall
                 solved = self.fem.snapshot()
                 self.fem.set_displacement(accelerate.next_input(relaxed_on, self.fem.displacement()))
@@ -315,7 +318,9 @@ class ElbowScene(Coupled, FillerScene):
                      f"{change:.3g} mm)")
         self.interfaces = self.interfaces + [{"iterations": len(rows), "converged": converged,
                                               "force_mismatch": mismatch, "wall_change_mm": change,
-                                              "mismatches": [r["force_mismatch"] for r in rows]}]
+                                              "mismatches": [r["force_mismatch"] for r in rows],
+                                              "newton_iterations": [r["newton_iterations"] for r in rows],
+                                              "relax_steps": [r["relax_steps"] for r in rows]}]
         return state
 
     @phase("loads")
@@ -466,7 +471,7 @@ class ElbowScene(Coupled, FillerScene):
                "max_die_penetration_mm": self.fem.max_penetration_mm(),
                "max_overlap_ratio": float(np.r_[state["pairs"].overlap, walls.overlap, 0.0].max() / radius),
                **{f"energy_{k}": v for k, v in energy.items()},
-               **({f"interface_{k}": v for k, v in self.interfaces[-1].items() if k != "mismatches"}
+               **({f"interface_{k}": v for k, v in self.interfaces[-1].items() if not isinstance(v, list)}
                   if self.strong else {}),
                **self.progress.clocks(), "dem_time_s": self.dem.run_time, "fem_time_s": self.fem_time}
         if self.symmetry_broken(row):
@@ -552,14 +557,20 @@ class ElbowScene(Coupled, FillerScene):
 
     def interface_summary(self) -> dict:
         """The strong scheme's interface over the run: FEM solves per increment, the
-        increments that did not converge, the largest final force mismatch."""
+        increments that did not converge, the largest final force mismatch; the Newton
+        iterations and LIGGGHTS relaxation steps of the increments' first solve and
+        relaxation against those of their later interface iterations."""
         rows, c = self.interfaces, self.case.coupling
         its = [r["iterations"] for r in rows]
         late = [i for i, r in enumerate(rows, 1) if not r["converged"]]
+        split = lambda key: {"first": int(sum(r[key][0] for r in rows)),  # noqa: E731
+                             "later": int(sum(sum(r[key][1:]) for r in rows))}
         out = {"scheme": "strong", "force_tolerance": c.force_tolerance,
                "displacement_tolerance_t": c.displacement_tolerance, "iterations_per_increment": its,
                "mean_iterations": float(np.mean(its)) if its else None, "unconverged_increments": late,
-               "largest_force_mismatch": max((r["force_mismatch"] for r in rows), default=None), "warning": None}
+               "largest_force_mismatch": max((r["force_mismatch"] for r in rows), default=None),
+               "newton_iterations": split("newton_iterations") if rows else None,
+               "relax_steps": split("relax_steps") if rows else None, "warning": None}
         if late:
             out["warning"] = (f"{len(late)} of {len(rows)} increments ended above the interface tolerances (force "
                               f"mismatch {100 * c.force_tolerance:g} %, wall change {c.displacement_tolerance:g} t) "
