@@ -212,6 +212,15 @@ def stored_energy(steel: Steel, model: str, F: np.ndarray, state: State, volumet
     return 0.25 * K * (J ** 2 - 1) - 0.5 * K * np.log(J) + 0.5 * mu * (np.trace(be, axis1=1, axis2=2) - free)
 
 
+def _finite_trial(F: np.ndarray, state: State):
+    """J (k,), F⁻ᵀ, J^(−2/3) (k, 1, 1), M = F C̄p⁻¹ and the trial b̄ = J^(−2/3) M Fᵀ of the
+    finite-strain models, as the tangents use them."""
+    J, Finv = _det_inv(F)
+    c = (J ** (-2 / 3))[:, None, None]
+    M = F @ state.plastic
+    return J, np.swapaxes(Finv, 1, 2), c, M, c * M @ np.swapaxes(F, 1, 2)
+
+
 def elastic_tangent(steel: Steel, model: str, F: np.ndarray, state: State, volumetric: bool = True,
                     shear: np.ndarray | None = None) -> np.ndarray:
     """A = dP/dF (k, 3, 3, 3, 3) of :func:`update` where no point yields: Hooke's
@@ -222,17 +231,13 @@ def elastic_tangent(steel: Steel, model: str, F: np.ndarray, state: State, volum
     outer products of 3 × 3 matrices per point. ``shear`` (k,) MPa: μ per point in place
     of steel.shear (the deviatoric part is linear in μ; :func:`plastic_tangent`)."""
     K, eye = (steel.bulk if volumetric else 0.0), np.eye(3)
-    mu = steel.shear if shear is None else shear[:, None, None]
     if model not in FINITE:
         sym = 0.5 * (np.einsum("ik,jl->ijkl", eye, eye) + np.einsum("il,jk->ijkl", eye, eye))
         vol = np.einsum("ij,kl->ijkl", eye, eye)
-        mu = mu if shear is None else mu[..., None, None]
+        mu = steel.shear if shear is None else shear[:, None, None, None, None]
         return np.broadcast_to(K * vol + 2 * mu * (sym - vol / 3), F.shape + (3, 3)).copy()
-    J, Finv = _det_inv(F)
-    H = np.swapaxes(Finv, 1, 2)
-    c = (J ** (-2 / 3))[:, None, None]
-    M = F @ state.plastic
-    b = c * M @ np.swapaxes(F, 1, 2)
+    mu = steel.shear if shear is None else shear[:, None, None]
+    J, H, c, M, b = _finite_trial(F, state)
     tau = (0.5 * K * (J ** 2 - 1))[:, None, None] * eye + mu * _dev(b)
     dtr = -2 / 3 * np.trace(b, axis1=1, axis2=2)[:, None, None] * H + 2 * c * M     # ∂ tr b̄ / ∂F
     outer = lambda x, y, pattern: np.einsum(pattern, x, y)  # noqa: E731
@@ -253,14 +258,10 @@ def plastic_tangent(steel: Steel, model: str, F: np.ndarray, state: State, volum
     μ̄ = μ, ∂q/∂F = 2μ n, F⁻ᵀ the identity."""
     mu = steel.shear
     if model in FINITE:
-        J, Finv = _det_inv(F)
-        H = np.swapaxes(Finv, 1, 2)
-        c = (J ** (-2 / 3))[:, None, None]
-        M = F @ state.plastic
-        b = c * M @ np.swapaxes(F, 1, 2)
-        s_trial = mu * _dev(b)
-        mu_bar = mu * np.trace(b, axis1=1, axis2=2) / 3
-        dmu = mu / 3 * (-2 / 3 * np.trace(b, axis1=1, axis2=2)[:, None, None] * H + 2 * c * M)
+        _, H, c, M, b = _finite_trial(F, state)
+        s_trial, tr = mu * _dev(b), np.trace(b, axis1=1, axis2=2)
+        mu_bar = mu * tr / 3
+        dmu = mu / 3 * (-2 / 3 * tr[:, None, None] * H + 2 * c * M)
     else:
         H = np.eye(3)
         s_trial = 2 * mu * (_dev(0.5 * (F + np.swapaxes(F, 1, 2))) - state.plastic)
