@@ -43,6 +43,7 @@ class TubeSetup:
     filler_tangent: bool = False     # the predictor a field from the filler's network (Tube.set_filler_tangent)
     front_plug: float = 0.0          # mm: length of the leading plug inside the front end (0: none)
     newton_rtol: float = 1e-8
+    resolve_rtol: float = 1e-4       # a re-solve's (see advance), of the earlier solve's reference residual
     newton_atol: float = 1e-6        # N: 100 x the residual floor of the assembly (1.1-1.2e-8 N on the push-bend blank)
     element: str = "full"            # the element's integration, fem.solid.ELEMENTS
 
@@ -331,9 +332,12 @@ class Tube:
         (Increment.path), when only the loads changed since (a strongly coupled
         increment's re-solve): each sub-step goes to the same fraction, begins where this
         solve's last sub-step ended plus that solve's displacement (and plug travel) over
-        the sub-step, and converges to the same absolute tolerance; a cutback leaves the
-        path. The elbow's re-solves took 16-35 Newton iterations from the rate
-        extrapolation."""
+        the sub-step, and converges to resolve_rtol of that sub-step's reference residual;
+        a cutback leaves the path. The elbow's re-solves took 16-35 Newton iterations from
+        the rate extrapolation; at resolve_rtol (1e-4, about 0.1 N there) in place of
+        newton_rtol they took 25-45 % fewer, the punch force and the wall within 4e-6 and
+        6 nm of the tight answer (docs/model.md; the coupling asks 1 % and 0.3 µm). The
+        sub-steps matter more: one in place of three moved the punch force by 1.5 %."""
         t0 = time.perf_counter()
         s = self.setup
         inc = Increment(self.stroke, False, 0, 0, 0, 0.0)
@@ -369,7 +373,7 @@ class Tube:
                 u0 + part * (self._anchor - u0)
             self.punch.x.array[:] = target
             self.solid.point_forces = f0 + part * (f1 - f0)
-            report = self.solid.newton(rtol=s.newton_rtol, atol=s.newton_atol,
+            report = self.solid.newton(rtol=s.newton_rtol if guess is None else s.resolve_rtol, atol=s.newton_atol,
                                        scale=0.0 if guess is None else guess.reference)
             inc.reports.append(report)
             inc.newton_iterations += report.iterations

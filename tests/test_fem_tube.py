@@ -2,6 +2,7 @@
 Units mm, N, MPa."""
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import meshio
@@ -123,7 +124,8 @@ def test_a_re_solve_begun_on_the_last_path_ends_where_a_cold_one_does():
     coupling's re-solve) it takes the same sub-steps without a cutback, in fewer Newton
     iterations than the first solve (a cold re-solve: 4 cutbacks, 92 iterations against
     15; the first solve 35), and ends where the cold one does but for the friction's path
-    (1e-4)."""
+    (1e-4). At resolve_rtol it takes fewer iterations than to newton_rtol (11 against 15)
+    and ends 1 nm from there (asserted 10 nm: the elbow's coupling asks 0.3 µm of the wall)."""
     blank = Blank(15.0, 0.3, 30.0, around=16, along=6, half=True)
     ri, ro = blank.inner_radius, blank.outer_radius
     gap = 0.5 * P * ri ** 2 / (E * (ro ** 2 - ri ** 2)) * 2 * ro
@@ -141,6 +143,11 @@ def test_a_re_solve_begun_on_the_last_path_ends_where_a_cold_one_does():
     assert cold.converged and warm.converged and warm.substeps == first.substeps and warm.cutbacks == 0
     assert np.abs(u_warm - u_cold).max() < 1e-4 * np.abs(u_cold).max()
     assert warm.newton_iterations < first.newton_iterations
+    setup = tube.setup
+    tube.setup = dataclasses.replace(setup, resolve_rtol=setup.newton_rtol)
+    tight, u_tight = resolve(first.path)
+    assert tight.newton_iterations > warm.newton_iterations
+    assert np.abs(u_warm - u_tight).max() < 1e-5
 
 
 def _filled_tube(blank: Blank, filler_tangent: bool, die: Die | None = None) -> tuple[Tube, np.ndarray]:
