@@ -123,7 +123,7 @@ def test_a_re_solve_begun_on_the_last_path_ends_where_a_cold_one_does():
     from its start under 1 % more load: begun on the first solve's sub-steps (the strong
     coupling's re-solve) it takes the same sub-steps without a cutback, in fewer Newton
     iterations than the first solve (a cold re-solve: 4 cutbacks, 92 iterations against
-    15; the first solve 35), and ends where the cold one does but for the friction's path
+    11; the first solve 35), and ends where the cold one does but for the friction's path
     (1e-4). At resolve_rtol it takes fewer iterations than to newton_rtol (11 against 15)
     and ends 1 nm from there (asserted 10 nm: the elbow's coupling asks 0.3 µm of the wall)."""
     blank = Blank(15.0, 0.3, 30.0, around=16, along=6, half=True)
