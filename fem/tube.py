@@ -43,7 +43,7 @@ class TubeSetup:
     filler_tangent: bool = False     # the predictor a field from the filler's network (Tube.set_filler_tangent)
     front_plug: float = 0.0          # mm: length of the leading plug inside the front end (0: none)
     newton_rtol: float = 1e-8
-    resolve_rtol: float = 1e-4       # a re-solve's (see advance), of the earlier solve's reference residual
+    resolve_rtol: float = 1e-4       # a re-solve's Newton rtol (see advance), of the earlier solve's reference residual
     newton_atol: float = 1e-6        # N: 100 x the residual floor of the assembly (1.1-1.2e-8 N on the push-bend blank)
     element: str = "full"            # the element's integration, fem.solid.ELEMENTS
 
@@ -373,8 +373,8 @@ class Tube:
                 u0 + part * (self._anchor - u0)
             self.punch.x.array[:] = target
             self.solid.point_forces = f0 + part * (f1 - f0)
-            report = self.solid.newton(rtol=s.newton_rtol if guess is None else s.resolve_rtol, atol=s.newton_atol,
-                                       scale=0.0 if guess is None else guess.reference)
+            rtol, scale = (s.newton_rtol, 0.0) if guess is None else (s.resolve_rtol, guess.reference)
+            report = self.solid.newton(rtol=rtol, atol=s.newton_atol, scale=scale)
             inc.reports.append(report)
             inc.newton_iterations += report.iterations
             if report.converged:

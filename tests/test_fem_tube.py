@@ -143,8 +143,7 @@ def test_a_re_solve_begun_on_the_last_path_ends_where_a_cold_one_does():
     assert cold.converged and warm.converged and warm.substeps == first.substeps and warm.cutbacks == 0
     assert np.abs(u_warm - u_cold).max() < 1e-4 * np.abs(u_cold).max()
     assert warm.newton_iterations < first.newton_iterations
-    setup = tube.setup
-    tube.setup = dataclasses.replace(setup, resolve_rtol=setup.newton_rtol)
+    tube.setup = dataclasses.replace(tube.setup, resolve_rtol=tube.setup.newton_rtol)
     tight, u_tight = resolve(first.path)
     assert tight.newton_iterations > warm.newton_iterations
     assert np.abs(u_warm - u_tight).max() < 1e-5
