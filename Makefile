@@ -14,7 +14,7 @@ DEBIAN_PACKAGES = liggghts libliggghts-dev liggghts-doc python3-dolfinx python3-
 	python3-pytest-xdist
 STAMP = .cache/setup.stamp
 
-.PHONY: setup run test test-fast settle compress bulge compare-bulge elbow elbow-stiff elbow-paper compare-elbow compare-elbow-short elbow-small compare-half tradeoff tradeoff-elbow settle-mpi elbow-mpi mpi-small bench-accel bench-solve extremes kn-sweep scheme-independence relax-study validate-fem limit-point-reference limit-point-options push-bend perf-fem clean
+.PHONY: setup run test test-fast settle compress bulge compare-bulge elbow elbow-fine elbow-stiff elbow-paper compare-elbow compare-elbow-short elbow-small compare-half tradeoff tradeoff-elbow settle-mpi elbow-mpi mpi-small bench-accel bench-solve extremes kn-sweep scheme-independence relax-study validate-fem limit-point-reference limit-point-options push-bend perf-fem clean
 setup: $(STAMP)
 $(STAMP): Makefile
 	@missing=$$(for p in $(DEBIAN_PACKAGES); do dpkg-query -W -f='$${Status}\n' $$p 2>/dev/null \
@@ -28,14 +28,19 @@ $(STAMP): Makefile
 	@$(PYTHON) -c "import dolfinx, gmsh, meshio, mpi4py, h5py, scipy, matplotlib, pint, pydantic, pytest, xdist"
 	@mkdir -p .cache && touch $@
 
-# The default elbow on the cores free now (the cores less the load average, at least 1): mpirun with 2 or
-# more, else serial; it says which. `make elbow` is always serial, `make run RUN_NP=1` too.
-run: setup
+# A case on the cores free now (the cores less the load average, at least 1): mpirun with 2 or more, else
+# serial; it says which. RUN_NP=1 runs serial.
+define on_free_cores
 	@np=$${RUN_NP:-$$($(PYTHON) -c "import os; n = os.cpu_count(); print(max(1, min(n, round(n - os.getloadavg()[0]))))")}; \
 	launch=; how="serial; MPI ranks when 2 or more are free"; \
-	if [ "$$np" -gt 1 ]; then launch="mpirun -np $$np"; how="on $$np MPI ranks; serial: make elbow"; fi; \
-	echo "make run: cases/elbow.toml $$how ($$(getconf _NPROCESSORS_ONLN) cores, load $$(cut -d' ' -f1 /proc/loadavg))"; \
-	$$launch $(PYTHON) -m orchestrator run cases/elbow.toml --out runs/elbow
+	if [ "$$np" -gt 1 ]; then launch="mpirun -np $$np"; how="on $$np MPI ranks; serial: RUN_NP=1"; fi; \
+	echo "make $@: $(1) $$how ($$(getconf _NPROCESSORS_ONLN) cores, load $$(cut -d' ' -f1 /proc/loadavg))"; \
+	$$launch $(PYTHON) -m orchestrator run $(1) --out $(2)
+endef
+
+# The default elbow on the free cores. `make elbow` is always serial.
+run: setup
+	$(call on_free_cores,cases/elbow.toml,runs/elbow)
 
 settle: setup
 	$(PYTHON) -m orchestrator run cases/settle.toml --out runs/settle
@@ -50,6 +55,11 @@ bulge: setup
 # coupled: hours; docs/performance.md).
 elbow: setup
 	$(PYTHON) -m orchestrator run cases/elbow.toml --out runs/elbow
+
+# The default elbow on the mesh the tube needs past its limit point (graded 0.625 mm, selective), on the
+# free cores: long (docs/performance.md).
+elbow-fine: setup
+	$(call on_free_cores,cases/elbow-fine.toml,runs/elbow-fine)
 
 # elbow with a 10x stiffer filler (kn 2e6 N/m), which delays the collapse behind the leading plug; it stops
 # at 31.4 mm on the wrinkle limit (3.3x the DEM time; on 2 cores: mpirun -np 2 ... cases/elbow-stiff.toml).
@@ -167,8 +177,8 @@ validate-fem: setup
 
 # The tube past its limit point: the CalculiX (ccx, C3D20R) study of the softening branch, the element
 # length along halved from 2.5 mm (the criterion: F(10 mm) of the two finest within 2 %), written to
-# orchestrator/studies/data/limit_point.json (long: about 1.5 h on one core; ccx's scratch files in
-# runs/limit-point-ccx, runs already there reused). Not a CI test.
+# orchestrator/studies/data/limit_point.json (long: about 2.5 h on one core from scratch; ccx's scratch files in
+# runs/limit-point-ccx; runs already there or in the data file are not run again). Not a CI test.
 limit-point-reference: setup
 	$(PYTHON) -m orchestrator.studies.limit_point_reference --work runs/limit-point-ccx
 

@@ -107,8 +107,10 @@ def tube_setup(case) -> TubeSetup:
     for the elbow also the die along its centreline, the filler stiffness predictor and
     the leading plug, with large rotations."""
     f, tube = case.fem, case.tube
+    stations = case.fem_stations
     blank = Blank(tube.outer_diameter / 2 / MM, tube.wall_thickness / MM, tube.straight_length / MM,
-                  around=f.around, along=case.fem_along, half=case.half)
+                  around=f.around, along=case.fem_along, half=case.half,
+                  bounds=None if stations is None else tuple(stations / MM))
     steel = Steel(young=f.young_modulus / PA_PER_MPA, poisson=f.poisson_ratio,
                   yield_stress=None if f.yield_stress is None else f.yield_stress / PA_PER_MPA,
                   strength=f.swift_strength / PA_PER_MPA, exponent=f.swift_exponent)

@@ -175,7 +175,8 @@ class Tube:
         """What this tube model includes, for the run's summary."""
         s = self.setup
         return {"fem": f"dolfinx, P2 on hex8 ({s.blank.around} around x {s.blank.through} through x "
-                       f"{s.blank.along} along), {'half model on the bend plane' if s.blank.half else 'full tube'}"
+                       f"{s.blank.along} along{_graded(s.blank)}), "
+                       f"{'half model on the bend plane' if s.blank.half else 'full tube'}"
                        + ("" if s.element == "full" else f", {s.element} integration"),
                 "material": s.model, "hardening": "none" if s.steel.yield_stress is None else
                 f"Swift, sigma0 {s.steel.yield_stress} MPa, K {s.steel.strength} MPa, n {s.steel.exponent}",
@@ -580,6 +581,12 @@ class Tube:
         ep.x.array[:] = self.solid.equivalent_plastic_strain().mean(axis=1)[: len(ep.x.array)]
         for f in (u1, t1, ep):
             xdmf.write_function(f, t)
+
+
+def _graded(blank: Blank) -> str:
+    """The element lengths along of a graded blank for its summary (mm), or nothing."""
+    h = blank.element_lengths
+    return "" if blank.bounds is None else f", graded {h.min():.3g}-{h.max():.3g} mm"
 
 
 def _radial_lines(x: np.ndarray, blank: Blank) -> np.ndarray:

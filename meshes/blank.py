@@ -4,13 +4,17 @@ Units: whatever the radii and length are given in (the FEM uses mm). The axis ru
 along +x from x = ``start``; z = 0 is the bend plane, so the half model keeps z ≥ 0.
 Facet tags name the surfaces the FEM needs: the inner wall (particles), the outer
 wall (die), the rear end (punch), the front end and, for the half model, the cut.
+Along the axis the elements are equal, or graded (:func:`stations`): fine only where
+the tube bends and wrinkles.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Optional
 
 import gmsh
+import numpy as np
 from mpi4py import MPI
 
 INNER, OUTER, REAR, FRONT, SYMMETRY = 1, 2, 3, 4, 5
@@ -29,8 +33,17 @@ class Blank:
     along: int = 60
     start: float = 0.0
     half: bool = False
+    bounds: Optional[tuple] = None     # element boundaries along, 0 … length from ``start``; sets ``along``
 
     def __post_init__(self):
+        if self.bounds is not None:
+            b = np.asarray(self.bounds, float)
+            if len(b) < 2 or np.any(np.diff(b) <= 0) or b[0] != 0.0 or not np.isclose(b[-1], self.length):
+                raise ValueError(f"blank.bounds: must rise from 0 to length = {self.length} (got {len(b)} values "
+                                 f"from {b[0] if len(b) else None} to {b[-1] if len(b) else None})")
+            b[-1] = self.length
+            object.__setattr__(self, "bounds", tuple(float(v) for v in b))
+            object.__setattr__(self, "along", len(b) - 1)
         checks = [("outer_radius", self.outer_radius > 0, "> 0"),
                   ("thickness", 0 < self.thickness < self.outer_radius, f"in (0, outer_radius = {self.outer_radius})"),
                   ("length", self.length > 0, "> 0"),
@@ -43,6 +56,36 @@ class Blank:
     @property
     def inner_radius(self) -> float:
         return self.outer_radius - self.thickness
+
+    @property
+    def element_lengths(self) -> np.ndarray:
+        """Lengths of the elements along, from the rear end."""
+        return np.diff(self.bounds) if self.bounds is not None else np.full(self.along, self.length / self.along)
+
+
+def stations(length: float, size: float, fine_length: float, growth: float = 1.2, coarsest: float = 5.0,
+             at: str = "start") -> np.ndarray:
+    """Element boundaries along a blank of ``length``, from 0: elements of ``size`` over
+    ``fine_length`` (rounded up to whole elements) at the ``at`` end ("start" or "end"),
+    then each ``growth`` × the last, at most ``coarsest``, to the other end (the graded
+    ones stretched to end there)."""
+    eps = 1e-9 * length / 150.0
+    fine_length = min(math.ceil(fine_length / size - 1e-9) * size, length)
+    x = list(np.arange(0.0, fine_length - eps, size)) + [fine_length]
+    h = size
+    while x[-1] < length - eps:
+        h = min(h * growth, coarsest)
+        x.append(x[-1] + h)
+    x = np.array(x)
+    if len(x) > 2 and x[-1] > length:        # stretch the graded part to end at length
+        k = np.searchsorted(x, fine_length - eps)
+        x[k:] = fine_length + (x[k:] - fine_length) * (length - fine_length) / (x[-1] - fine_length)
+    if at == "end":
+        x = length - x[::-1]
+        x[0] = 0.0
+    elif at != "start":
+        raise ValueError(f"at = {at!r}: must be \"start\" or \"end\"")
+    return x
 
 
 def build(blank: Blank, comm: MPI.Comm = MPI.COMM_WORLD):
@@ -91,7 +134,10 @@ def _geometry(blank: Blank):
     for f in faces:
         geo.mesh.setTransfiniteSurface(f)
         geo.mesh.setRecombine(2, f)
-    out = geo.extrude([(2, f) for f in faces], blank.length, 0, 0, numElements=[blank.along], recombine=True)
+    layers = ([blank.along], []) if blank.bounds is None else \
+        ([1] * blank.along, list(np.asarray(blank.bounds[1:]) / blank.length))
+    out = geo.extrude([(2, f) for f in faces], blank.length, 0, 0, numElements=layers[0], heights=layers[1],
+                      recombine=True)
     geo.synchronize()
     # extrude returns, per face: top, volume, then the lateral surfaces in the order of
     # the face's boundary curves: spoke k, outer arc, spoke k+1, inner arc.

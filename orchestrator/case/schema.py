@@ -30,39 +30,61 @@ ELEMENT_ASPECT = 10.0
 # elements far finer than the ball. The shipped cases lie within 0.2 to 1.9.
 ELEMENT_PER_BALL = (0.125, 4.0)
 # The tube past its limit point (wrinkling, ovalisation, the collapse behind the plug): on the
-# limit-point benchmark (docs/validation.md) the peak and the load 10 mm of travel past it are within
-# 3 % of the CalculiX reference with elements along of 0.625 mm and selective integration (+6.1 % at
-# 25 mm; 1.25 mm: +12.5 % at 10 mm; 3 mm with full integration: +100 %), about 1/6 of the
-# half-wavelength 1.728 √(r t) of the thin wall's axisymmetric wrinkle (3.65 mm there; r the
-# mid-surface radius).
-SOFTENING_ELEMENTS_PER_HALF_WAVE = 6
+# limit-point benchmark (D 30 mm, t 0.3 mm; docs/validation.md) the peak and the load 10 mm of travel
+# past it are within 3 % of the CalculiX reference with elements along of 0.625 mm and selective
+# integration (+6.1 % at 25 mm; 1.25 mm: +12.5 % at 10 mm; 3 mm with full integration: +100 %). A
+# case's elements along where the tube bends are held to the same fraction of its own thin wall's
+# axisymmetric wrinkle half-wavelength 1.728 √(r t) (r the mid-surface radius; 3.65 mm there).
+SOFTENING_ELEMENT = (0.625e-3, 30e-3, 0.3e-3)      # m: the element along, the D and t it was validated on
+# Elements along behind the fine zone (fem.fine_along) grow by this factor each, up to fem.along's length.
+FINE_GROWTH = 1.2
 # compress: the longest slide of the bore along the pressed filler, in ball diameters. The
 # bore's mesh then starts that far below the bottom cap, within LIGGGHTS' box (2 diameters).
 SLIDE_PER_DIAMETER = 1.5
 
 
+def half_wavelength(outer_diameter: float, thickness: float) -> float:
+    """The thin wall's axisymmetric wrinkle half-wavelength 1.728 √(r t) (m), r the mid-surface radius."""
+    return 1.728 * math.sqrt((outer_diameter - thickness) / 2 * thickness)
+
+
 def softening_resolution(case: "Case") -> dict:
-    """The elbow's FEM elements along against the length the tube past its limit point needs
-    (SOFTENING_ELEMENTS_PER_HALF_WAVE per wrinkle half-wavelength), mm, and a warning naming
-    fem.along (and fem.element) where they are longer: the results past the limit point are
-    then too stiff."""
+    """The elbow's FEM elements along where it bends against the length the tube past its
+    limit point needs (the benchmark's SOFTENING_ELEMENT, scaled by the wrinkle
+    half-wavelength), mm, and a warning naming the fields (fem.along or fem.fine_along,
+    fem.fine_length, fem.element) where they fall short: the results past the limit
+    point are then too stiff."""
     tube, fem = case.tube, case.fem
-    half_wave = 1.728 * math.sqrt((tube.outer_diameter - tube.wall_thickness) / 2 * tube.wall_thickness)
-    elements = default_along(tube, fem)
-    limit, along = half_wave / SOFTENING_ELEMENTS_PER_HALF_WAVE, tube.straight_length / elements
-    need = math.ceil(tube.straight_length / limit)
+    size, diameter, thickness = SOFTENING_ELEMENT
+    half_wave = half_wavelength(tube.outer_diameter, tube.wall_thickness)
+    limit = size * half_wave / half_wavelength(diameter, thickness)
+    along = fem.fine_along or tube.straight_length / default_along(tube, fem)
+    fine_length = fine_zone(case) if fem.fine_along else tube.straight_length
+    short = []
+    if along > limit * (1 + 1e-9):
+        short.append(f"fem.fine_along = {fem.fine_along * 1e3:.3g} mm" if fem.fine_along else
+                     f"fem.along = {default_along(tube, fem)} ({along * 1e3:.3g} mm along)")
+    if fine_length < case.load.stroke * (1 - 1e-9):
+        short.append(f"fem.fine_length = {fine_length * 1e3:.3g} mm, less than the stroke {case.load.stroke * 1e3:.3g} mm")
+    if fem.element != "selective":
+        short.append(f"fem.element = \"{fem.element}\"")
     warning = None
-    if along > limit or fem.element != "selective":
-        warning = (f"fem.along = {elements}, fem.element = \"{fem.element}\": elements "
-                   f"{along * 1e3:.3g} mm along; past the tube's limit point (wrinkling, ovalisation, the collapse "
-                   f"behind the plug) the FEM is too stiff: on the limit-point benchmark it comes within 3 % of the "
-                   f"reference 10 mm past the peak only with elements of at most {limit * 1e3:.2g} mm "
-                   f"(1/{SOFTENING_ELEMENTS_PER_HALF_WAVE} of the wrinkle half-wavelength 1.728 √(r t) = "
-                   f"{half_wave * 1e3:.3g} mm) and selective integration, i.e. fem.along ≥ {need} and "
-                   "fem.element = \"selective\"; 3 mm elements with full integration carry twice its load there "
-                   "(docs/validation.md)")
+    if short:
+        warning = (", ".join(short) + ": past the tube's limit point (wrinkling, ovalisation, the collapse behind "
+                   f"the plug) the FEM is too stiff: on the limit-point benchmark it comes within 3 % of the reference "
+                   f"10 mm past the peak only with elements of at most {limit * 1e3:.3g} mm along here ("
+                   f"{limit / half_wave:.3g} of the wrinkle half-wavelength 1.728 √(r t) = {half_wave * 1e3:.3g} mm) "
+                   "and selective integration, i.e. fem.fine_along ≤ "
+                   f"{limit * 1e3:.3g} mm over at least the stroke (fem.fine_length) and fem.element = \"selective\"; "
+                   "3 mm elements with full integration carry twice its load there (docs/validation.md)")
     return {"element_along_mm": along * 1e3, "limit_mm": limit * 1e3, "half_wavelength_mm": half_wave * 1e3,
-            "element": fem.element, "warning": warning}
+            "fine_length_mm": fine_length * 1e3, "element": fem.element, "warning": warning}
+
+
+def fine_zone(case: "Case") -> float:
+    """The front length of the blank meshed at fem.fine_along (m): fem.fine_length,
+    default the stroke (the material that passes the bend)."""
+    return min(case.fem.fine_length or case.load.stroke, case.tube.straight_length)
 
 
 def default_along(tube: "Tube", fem: "Fem") -> int:
@@ -250,6 +272,10 @@ class Fem(Section):
     swift_exponent: float = Field(0.0, ge=0, lt=1)
     filler_stiffness: float = Q("N/m^3", 0.0, ge=0, le=1e16)   # elbow: see fem.tube.Tube._foundation
     element: Literal["full", "selective"] = "full"   # the P2 hex's integration (fem.solid.ELEMENTS)
+    # elbow: elements this long along the front fine_length of the blank (default the stroke), graded
+    # ×FINE_GROWTH towards the rear up to fem.along's length; none: equal elements
+    fine_along: Optional[float] = Q("m", None, gt=0)
+    fine_length: Optional[float] = Q("m", None, gt=0)
 
     @validator("around")
     def _quarters(cls, v):
@@ -384,12 +410,27 @@ class Case(BaseModel):
                                  f"{width * 1e3:.3g} mm around (fem.around = {v['fem'].around}), an aspect ratio of "
                                  f"{length / width:.3g}; allowed 1/{ELEMENT_ASPECT:g} to {ELEMENT_ASPECT:g}, i.e. "
                                  f"along = {lo} to {hi}")
+        fine = v["fem"].fine_along
+        if (fine is not None or v["fem"].fine_length is not None) and v["scene"] != "elbow":
+            raise ValueError(f"fem.fine_along, fem.fine_length: for the elbow scene, not {v['scene']}")
+        if v["fem"].fine_length is not None and fine is None:
+            raise ValueError("fem.fine_length: needs fem.fine_along (the element length over it)")
+        if fine is not None:
+            coarse = tube.straight_length / default_along(tube, v["fem"])
+            if fine > coarse or not width / ELEMENT_ASPECT <= fine:
+                raise ValueError(f"fem.fine_along = {fine * 1e3:.3g} mm: allowed {width / ELEMENT_ASPECT * 1e3:.3g} mm "
+                                 f"(1/{ELEMENT_ASPECT:g} of the {width * 1e3:.3g} mm around) to {coarse * 1e3:.3g} mm "
+                                 f"(fem.along's elements, the coarsest)")
         if v["scene"] in ("bulge", "elbow"):
             sizes = {"fem.around": width, "fem.along": tube.straight_length / default_along(tube, v["fem"])}
+            if fine is not None:
+                sizes["fem.fine_along"] = fine
             lo, hi = ELEMENT_PER_BALL
             for name, size in sizes.items():
                 if not lo * p.diameter <= size <= hi * p.diameter:
-                    raise ValueError(f"{name} = {getattr(v['fem'], name[4:])}: FEM elements {size * 1e3:.3g} mm "
+                    value = getattr(v['fem'], name[4:])
+                    raise ValueError(f"{name} = {value * 1e3 if name == 'fem.fine_along' else value:.4g}"
+                                     f"{' mm' if name == 'fem.fine_along' else ''}: FEM elements {size * 1e3:.3g} mm "
                                      f"{name[4:]} against particles.diameter = {p.diameter * 1e3:g} mm, "
                                      f"{size / p.diameter:.3g} ball diameters; allowed {lo:g} to {hi:g}")
         accelerated = v["accelerator"].mode != "off"
@@ -449,8 +490,22 @@ class Case(BaseModel):
 
     @property
     def fem_along(self) -> int:
-        """FEM elements along the blank: fem.along, default about as long as wide."""
-        return default_along(self.tube, self.fem)
+        """FEM elements along the blank: fem.along, default about as long as wide; with
+        fem.fine_along, those of :attr:`fem_stations`."""
+        return default_along(self.tube, self.fem) if self.fem.fine_along is None else len(self.fem_stations) - 1
+
+    @property
+    def fem_stations(self):
+        """The FEM elements' boundaries along the blank from its rear end (m, an array),
+        or None for equal elements: fem.fine_along over the front :func:`fine_zone`,
+        graded ×FINE_GROWTH towards the rear up to fem.along's length."""
+        from meshes.blank import stations
+
+        if self.fem.fine_along is None:
+            return None
+        length = self.tube.straight_length
+        return stations(length, self.fem.fine_along, fine_zone(self), growth=FINE_GROWTH,
+                        coarsest=length / default_along(self.tube, self.fem), at="end")
 
     def output_bytes(self) -> int:
         """An upper estimate of the run's outputs on disk (bytes), from sizes measured on

@@ -17,8 +17,9 @@ from dolfinx import fem
 
 from fem.material import Steel
 from fem.solid import Solid
-from meshes.blank import FRONT, INNER, REAR, SYMMETRY, Blank, build
-from orchestrator.studies.limit_point_reference import DATA, LENGTH, YIELD, stations, summarise
+from meshes.blank import FRONT, INNER, REAR, SYMMETRY, Blank, build, stations
+from orchestrator.case import SOFTENING_ELEMENT
+from orchestrator.studies.limit_point_reference import DATA, LENGTH, YIELD, summarise
 
 D, T, E, NU = 30.0, 0.3, 200e3, 0.3
 ELASTIC = Steel(young=E, poisson=NU)
@@ -333,13 +334,6 @@ LIMIT_STEEL = Steel(young=E, poisson=NU, yield_stress=YIELD)    # elastic–perf
 TIE_PENALTY = 1e6          # N/mm³, the tip section's tie to its rigid body (gap ~1e-5 mm at 10 MPa)
 
 
-def graded_along(x: np.ndarray, bounds: np.ndarray) -> np.ndarray:
-    """A monotone map of x (mm) on a uniform mesh of len(bounds) − 1 elements along [0,
-    bounds[-1]] onto the element boundaries ``bounds`` (straight-sided cells stay so)."""
-    n = len(bounds) - 1
-    return np.interp(x / bounds[-1] * n, np.arange(n + 1), bounds)
-
-
 def tip_driven_cantilever(around: int = 32, along: int = 50, through: int = 1, travel: float = 25.0,
                           max_step: float = 0.25, first_step: float = 0.05, quadrature_degree: int = 4,
                           volumetric_degree: int | None = None, grading: tuple | None = None,
@@ -350,20 +344,17 @@ def tip_driven_cantilever(around: int = 32, along: int = 50, through: int = 1, t
     ``travel`` mm, its axial motion and rotation about z free (:class:`fem.rigid.RigidSection`).
     ``grading`` (size, fine_length) mm: elements ``size`` long from the base to
     ``fine_length``, then ×1.2 each up to 5 mm, the reference's grading
-    (:func:`orchestrator.studies.limit_point_reference.stations`; ``along`` is then ignored). Steps grow ×1.5 up to ``max_step`` mm, halved on failure.
+    (:func:`meshes.blank.stations`; ``along`` is then ignored). Steps grow ×1.5 up to
+    ``max_step`` mm, halved on failure.
     Returns {"travel_mm", "force_N" (whole tube), "peak_N", "F10_N", "F25_N",
     "newton_iterations", "time_per_iteration_s", "dofs", "tip_pose" (a_x, a_y mm, φ rad), ...}."""
     from fem.rigid import RigidSection
 
     t0 = time.perf_counter()
-    if grading is not None:
-        bounds = stations(*grading)
-        along = len(bounds) - 1
-    blank = Blank(D / 2, T, LENGTH, around=around, through=through, along=along, half=True)
+    bounds = None if grading is None else tuple(stations(LENGTH, *grading))
+    blank = Blank(D / 2, T, LENGTH, around=around, through=through, along=along, half=True, bounds=bounds)
+    along = blank.along
     mesh, facets = build(blank)
-    if grading is not None:
-        x = mesh.geometry.x
-        x[:, 0] = graded_along(x[:, 0], bounds)
     solid = Solid(mesh, facets, LIMIT_STEEL, "finite_strain_j2", quadrature_degree=quadrature_degree,
                   volumetric_degree=volumetric_degree)
     for c in range(3):
@@ -413,9 +404,14 @@ def limit_point_reference() -> dict:
     return json.loads(DATA.read_text())
 
 
+# cases/elbow-fine.toml's element: 32 around, selective integration, SOFTENING_ELEMENT along over the 20 mm
+# from the base where the kink forms (graded beyond, as the reference).
+LIMIT_POINT_ELEMENT = dict(around=32, grading=(SOFTENING_ELEMENT[0] * 1e3, 20.0), volumetric_degree=2)
+
+
 def limit_point(fine: bool = True, **options) -> dict:
-    """The tube past its limit point (:func:`tip_driven_cantilever`, 32 around, 3 mm
-    elements along: the elbow cases' size and element, unless ``options`` say otherwise)
+    """The tube past its limit point (:func:`tip_driven_cantilever` with
+    LIMIT_POINT_ELEMENT, cases/elbow-fine.toml's element, unless ``options`` say otherwise)
     against the CalculiX reference (orchestrator/studies/data/limit_point.json): the peak
     load and the loads at 10 and 25 mm of tip travel (error: the largest relative
     one; tolerance 3 %; whether the reference met its own convergence criterion is
@@ -424,7 +420,7 @@ def limit_point(fine: bool = True, **options) -> dict:
     data = limit_point_reference()
     ref = data["reference"]
     travel = 25.0 if fine else 10.0
-    r = tip_driven_cantilever(around=32, along=50, travel=travel, **options)
+    r = tip_driven_cantilever(travel=travel, **(LIMIT_POINT_ELEMENT | options))
     errors = {"peak": r["peak_N"] / ref["peak_N"] - 1, "F10": r["F10_N"] / ref["F10_N"] - 1}
     if fine:
         errors["F25"] = r["F25_N"] / ref["F25_N"] - 1
