@@ -3,6 +3,7 @@
 benchmark and its CalculiX route in the elastic range. Units mm, N, MPa."""
 from __future__ import annotations
 
+import json
 import math
 
 import pytest
@@ -57,3 +58,23 @@ def test_selective_integration_keeps_the_uniaxial_return_map():
     map to round-off (the split of the stress loses nothing where the strain is uniform)."""
     record = benchmarks.uniaxial_hardening(fine=False, volumetric_degree=2)
     assert record["passed"], record
+
+
+def test_the_options_study_takes_a_stored_option_from_its_data_file(tmp_path, monkeypatch):
+    """limit_point_options reruns nothing already in its data file: the stored option comes
+    back with its loads and its errors against the reference, and the other options stay."""
+    from orchestrator.studies import limit_point_options as study
+
+    def not_again(**options):
+        raise AssertionError(f"ran {options} again")
+
+    monkeypatch.setattr(benchmarks, "tip_driven_cantilever", not_again)
+    stored = json.loads(study.OUT.read_text())
+    out = tmp_path / "options.json"
+    out.write_text(json.dumps(stored))
+    assert study.main(["--only", "selective_32_g0.625", "--out", str(out), "--work", str(tmp_path / "work")]) == 0
+    again, reference = json.loads(out.read_text()), json.loads(study.DATA.read_text())["reference"]
+    assert again["options"].keys() == stored["options"].keys() and again["reference"] == reference
+    for name, r in stored["options"].items():
+        assert again["options"][name]["F10_N"] == r["F10_N"]
+        assert again["options"][name]["errors"] == pytest.approx(study.errors(r, reference))

@@ -6,7 +6,9 @@ long) runs :func:`orchestrator.studies.fem_benchmarks.tip_driven_cantilever` for
 option, one after another, and writes orchestrator/studies/data/limit_point_options.json:
 per option the peak load, F(10 mm), F(25 mm) and their errors against the reference,
 Newton iterations and the time per iteration (s), and the force–travel curve. Runs
-already in ``--work`` (same options) are read back, not run again. Units mm, N.
+already in ``--work`` or in that file (same options) are taken from there, not run
+again, and the file keeps the options not run now, their errors against the current
+reference. Units mm, N.
 """
 from __future__ import annotations
 
@@ -18,7 +20,8 @@ from orchestrator.studies.limit_point_reference import DATA
 
 OUT = DATA.with_name("limit_point_options.json")
 
-# name → tip_driven_cantilever options; 32 around and 50 along (3 mm) are the elbow cases' size
+# name → tip_driven_cantilever options; 32 around and 50 along (3 mm) are the default elbow's size, the graded
+# selective_32_g0.625 cases/elbow-fine.toml's element (fem_benchmarks.LIMIT_POINT_ELEMENT)
 OPTIONS = {
     "full_32x50": dict(around=32, along=50),
     "full_64x50": dict(around=64, along=50),
@@ -31,6 +34,7 @@ OPTIONS = {
     "selective_32_g0.625": dict(around=32, grading=(0.625, 20.0), volumetric_degree=2),
     "full_32_g0.625": dict(around=32, grading=(0.625, 20.0)),
     "selective_32_g1.25": dict(around=32, grading=(1.25, 20.0), volumetric_degree=2),
+    "selective_32_g0.3125": dict(around=32, grading=(0.3125, 20.0), volumetric_degree=2),
 }
 
 
@@ -51,13 +55,17 @@ def main(argv=None) -> int:
     a = ap.parse_args(argv)
     reference = json.loads(a.reference.read_text())["reference"]
     a.work.mkdir(parents=True, exist_ok=True)
-    table = {}
+    table = json.loads(a.out.read_text())["options"] if a.out.exists() else {}
+    for r in table.values():
+        r["errors"] = errors(r, reference)
     print(f"{'option':22s} {'dofs':>7s} {'peak':>8s} {'F10':>8s} {'F25':>8s} {'s/it':>6s} {'its':>5s}")
     for name in a.only:
         saved = a.work / f"{name}.json"
         options = json.loads(json.dumps(OPTIONS[name]))       # as saved: tuples become lists
         if saved.exists() and json.loads(saved.read_text()).get("options") == options:
             r = json.loads(saved.read_text())
+        elif table.get(name, {}).get("options") == options:
+            r = {**table[name], **table[name]["curve"]}
         else:
             r = {**tip_driven_cantilever(**OPTIONS[name]), "options": OPTIONS[name]}
             saved.write_text(json.dumps(r))

@@ -14,7 +14,8 @@ The reference: CalculiX (ccx), C3D20R (20-node bricks, 2 × 2 × 2 Gauss points)
 structured mesh (around × through × along, the nodes on the true circles), NLGEOM,
 *PLASTIC with no hardening, *RIGID BODY on the tip section. The study refines the
 element length along until the load at 10 mm of travel changes by less than 2 %, and
-checks the wall with two elements through it. Scratch decks and outputs go to
+checks the wall with two elements through it, the circumference with twice the
+elements around and the path with half the largest increment. Scratch decks and outputs go to
 ``--work`` (outside the repo); the JSON keeps each run's force–travel curve.
 """
 from __future__ import annotations
@@ -31,6 +32,8 @@ from pathlib import Path
 
 import numpy as np
 
+from meshes.blank import stations
+
 D, T, LENGTH, E, NU, YIELD = 30.0, 0.3, 150.0, 200e3, 0.3, 250.0
 TRAVEL = 25.0                                  # mm, the tip's transverse travel
 DATA = Path(__file__).resolve().parent / "data" / "limit_point.json"
@@ -38,25 +41,11 @@ TOLERANCE = 0.02                               # convergence: F(10 mm) of the tw
 FINE_LENGTH = 20.0                             # mm from the base at the studied size (the kink forms within 10)
 # The study: sizes along (mm) near the base, each meshed so to FINE_LENGTHS mm (the coarse two ran first
 # with 40 mm: the kink turned out to lie within 10 mm of the base), the through check's size.
-SIZES, FINE_LENGTHS = (2.5, 1.25, 0.625, 0.3125, 0.15625), (40.0, 40.0, 20.0, 20.0, 10.0)
+SIZES, FINE_LENGTHS = (2.5, 1.25, 0.625, 0.3125, 0.15625), (40.0, 40.0, 20.0, 20.0, 20.0)
 TRAVELS = (25.0, 25.0, 25.0, 25.0, 11.0)       # the finest only past 10 mm (F25 from the finest reaching 25)
 THROUGH_CHECK = (2.5, 40.0)
-
-
-def stations(size: float, fine_length: float = LENGTH, growth: float = 1.2, coarsest: float = 5.0) -> np.ndarray:
-    """Element boundaries along x (mm): elements of ``size`` from the base to
-    ``fine_length``, then each ``growth`` × the last, at most ``coarsest``, to the tip
-    (the last ones stretched to end at L)."""
-    x = list(np.arange(0.0, min(fine_length, LENGTH) - 1e-9, size)) + [min(fine_length, LENGTH)]
-    h = size
-    while x[-1] < LENGTH - 1e-9:
-        h = min(h * growth, coarsest)
-        x.append(x[-1] + h)
-    x = np.array(x)
-    if len(x) > 2 and x[-1] > LENGTH:        # stretch the graded part to end at L
-        k = np.searchsorted(x, fine_length - 1e-9)
-        x[k:] = fine_length + (x[k:] - fine_length) * (LENGTH - fine_length) / (x[-1] - fine_length)
-    return x
+AROUND_CHECK = (128, 0.3125, 20.0, 11.0)       # elements around, size and fine length along, travel (mm)
+INCREMENT_CHECK = (0.3125, 20.0, 11.0, 0.015)   # size, fine length, travel (mm), the largest increment (of 25 mm)
 
 
 def mesh(around: int, through: int, along):
@@ -196,14 +185,18 @@ def ccx_version() -> str:
     return " ".join(out.split())
 
 
-def run(around: int, through: int, along, work: Path, name: str | None = None, **kw) -> dict:
+def run(around: int, through: int, along, work: Path, name: str | None = None, known: dict | None = None,
+        **kw) -> dict:
     """Write the deck into ``work``, run ccx (one thread), read its curve. A run whose
-    deck is unchanged is read back from ``work`` (name.json) instead of run again."""
+    deck is unchanged is taken from ``known`` (deck digest → run, e.g. the data file's
+    runs) or read back from ``work`` (name.json) instead of run again."""
     work.mkdir(parents=True, exist_ok=True)
     n_along = along if np.ndim(along) == 0 else len(along) - 1
     name = name or f"tube_a{around}_t{through}_l{n_along}"
     text = deck(around, through, along, **kw)
     digest = hashlib.sha256(text.encode()).hexdigest()
+    if digest in (known or {}):       # the data file writes NaN as "nan"
+        return {**known[digest], **{k: float(known[digest][k]) for k in ("peak_N", "F10_N", "F25_N")}}
     saved = work / f"{name}.json"
     if saved.exists() and json.loads(saved.read_text()).get("deck_sha256") == digest:
         return json.loads(saved.read_text())
@@ -227,6 +220,24 @@ def run(around: int, through: int, along, work: Path, name: str | None = None, *
     return result
 
 
+def check(around: int, through: int, size: float, fine: float, travel: float, max_increment, runs: list,
+          work: Path, known: dict) -> dict:
+    """A run beside the study's run of the same ``size`` and ``fine`` length along (mm),
+    ``around`` × ``through`` elements, to ``travel`` mm, with its largest increment
+    ``max_increment`` (of 25 mm; None: the study's), and its relative changes against it."""
+    kw = {} if max_increment is None else {"max_increment": max_increment}
+    name = (f"a{around}_t{through}_h{size:g}_f{fine:g}" + ("" if travel == TRAVEL else f"_d{travel:g}")
+            + ("" if max_increment is None else f"_m{max_increment:g}"))
+    r = run(around, through, stations(LENGTH, size, fine), work, name=name, known=known, travel=travel, **kw)
+    same = next(s for s in runs if s["element_along_mm"] == size and s["fine_length_mm"] == fine)
+    r.update(fine_length_mm=fine, **{f"{k}_change": r[f"{k}_N"] / same[f"{k}_N"] - 1
+                                     for k in ("peak", "F10", "F25")[:3 if travel >= TRAVEL else 2]})
+    print(f"{around} x {through}, {size:g} mm along to {fine:g} mm" + ("" if max_increment is None else
+          f", largest increment {max_increment:g}") + f": peak {r['peak_N']:.2f} N, F10 {r['F10_N']:.2f}, "
+          f"F25 {r['F25_N']:.2f} N, {r['time_s']:.0f} s", flush=True)
+    return r
+
+
 def main(argv=None) -> int:
     from orchestrator.output import write_json
 
@@ -242,26 +253,36 @@ def main(argv=None) -> int:
     ap.add_argument("--travels", type=float, nargs="+", default=list(TRAVELS), help="per size: tip travel (mm)")
     ap.add_argument("--through-check", type=float, nargs=2, default=list(THROUGH_CHECK), metavar=("SIZE", "FINE"),
                     help="the mesh of the two-elements-through check (size and fine length, mm; 0 0: none)")
+    ap.add_argument("--around-check", type=float, nargs=4, default=list(AROUND_CHECK),
+                    metavar=("AROUND", "SIZE", "FINE", "TRAVEL"),
+                    help="the finer-around check: elements around, size and fine length along, travel (mm; size 0: "
+                         "none); compared with the study's run of that size and fine length")
+    ap.add_argument("--increment-check", type=float, nargs=4, default=list(INCREMENT_CHECK),
+                    metavar=("SIZE", "FINE", "TRAVEL", "MAX_INCREMENT"),
+                    help="the smaller-increment check: size and fine length along, travel (mm), the largest increment "
+                         "(a fraction of 25 mm; the study's: 0.03); size 0: none")
     a = ap.parse_args(argv)
+    old = json.loads(a.out.read_text()) if a.out.exists() else {}
+    known = {r["deck_sha256"]: r for r in old.get("runs", []) + [old.get(c) or {} for c in
+                                                                  ("through_check", "around_check", "increment_check")] if r}
     runs = []
     for size, fine, travel in zip(a.sizes, a.fine_lengths, a.travels, strict=True):
-        r = run(a.around, 1, stations(size, fine), a.work, name=f"a{a.around}_t1_h{size:g}_f{fine:g}"
-                + ("" if travel == TRAVEL else f"_d{travel:g}"), travel=travel)
+        r = run(a.around, 1, stations(LENGTH, size, fine), a.work, name=f"a{a.around}_t1_h{size:g}_f{fine:g}"
+                + ("" if travel == TRAVEL else f"_d{travel:g}"), known=known, travel=travel)
         runs.append({**r, "fine_length_mm": fine})
         print(f"{a.around} x 1, {size:g} mm along to {fine:g} mm ({r['along']} along): peak {r['peak_N']:.2f} N "
               f"at {r['peak_travel_mm']:.2f} mm, F10 {r['F10_N']:.2f}, F25 {r['F25_N']:.2f} N, "
               f"{r['time_s']:.0f} s", flush=True)
-    check = None
-    size, fine = a.through_check
-    if size > 0:
-        check = run(a.around, 2, stations(size, fine), a.work, name=f"a{a.around}_t2_h{size:g}_f{fine:g}")
-        same = next(r for r in runs if r["element_along_mm"] == size and r["fine_length_mm"] == fine)
-        check.update(fine_length_mm=fine, **{f"{k}_change": check[f"{k}_N"] / same[f"{k}_N"] - 1
-                                              for k in ("peak", "F10", "F25")})
-        print(f"{a.around} x 2, {size:g} mm along: peak {check['peak_N']:.2f} N, F10 {check['F10_N']:.2f}, "
-              f"F25 {check['F25_N']:.2f} N, {check['time_s']:.0f} s", flush=True)
+    checks = {}
+    for key, (around, through, size, fine, travel, step) in (
+            ("through_check", (a.around, 2, *a.through_check, TRAVEL, None)),
+            ("around_check", (a.around_check[0], 1, *a.around_check[1:], None)), ("increment_check", (a.around, 1, *a.increment_check))):
+        if size > 0:
+            checks[key] = check(int(around), int(through), size, fine, travel, step, runs, a.work, known)
     full = [r for r in runs if r["reached_mm"] >= TRAVEL - 1e-6]
-    change = {k: rs[-1][f"{k}_N"] / rs[-2][f"{k}_N"] - 1 for k, rs in (("peak", runs), ("F10", runs), ("F25", full))}
+    full = [r for r in runs if r["reached_mm"] >= TRAVEL - 1e-6]
+    change = {k: rs[-1][f"{k}_N"] / rs[-2][f"{k}_N"] - 1 if len(rs) > 1 else math.nan
+              for k, rs in (("peak", runs), ("F10", runs), ("F25", full))}
     keys = ("around", "through", "along", "element_along_mm", "fine_length_mm")
     write_json(a.out, {
         "problem": __doc__.split("\n\n")[1], "code": ccx_version(), "element": "C3D20R",
@@ -269,11 +290,11 @@ def main(argv=None) -> int:
         "mesh": f"{a.around} around (full circumference), graded along: each run's size from the base to its "
                 f"fine_length_mm, then x1.2 per element up to 5 mm",
         "reference": {"peak_N": runs[-1]["peak_N"], "peak_travel_mm": runs[-1]["peak_travel_mm"],
-                      "F10_N": runs[-1]["F10_N"], "F25_N": full[-1]["F25_N"],
-                      "mesh": {k: runs[-1][k] for k in keys}, "mesh_F25": {k: full[-1][k] for k in keys}},
+                      "F10_N": runs[-1]["F10_N"], "F25_N": full[-1]["F25_N"] if full else math.nan,
+                      "mesh": {k: runs[-1][k] for k in keys}, "mesh_F25": {k: full[-1][k] for k in keys} if full else None},
         "convergence": {"criterion": "F10 of the two finest meshes along within 2 %", "changes": change,
                         "converged": abs(change["F10"]) < TOLERANCE},
-        "runs": runs, "through_check": check})
+        "runs": runs, **{key: checks.get(key) for key in ("through_check", "around_check", "increment_check")}})
     print(f"wrote {a.out}: changes between the two finest {change}")
     return 0
 
