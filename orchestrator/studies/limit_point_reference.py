@@ -41,8 +41,8 @@ TOLERANCE = 0.02                               # convergence: F(10 mm) of the tw
 FINE_LENGTH = 20.0                             # mm from the base at the studied size (the kink forms within 10)
 # The study: sizes along (mm) near the base, each meshed so to FINE_LENGTHS mm (the coarse two ran first
 # with 40 mm: the kink turned out to lie within 10 mm of the base), the through check's size.
-SIZES, FINE_LENGTHS = (2.5, 1.25, 0.625, 0.3125, 0.15625, 0.078125), (40.0, 40.0, 20.0, 20.0, 20.0, 10.0)
-TRAVELS = (25.0, 25.0, 25.0, 25.0, 11.0, 11.0)  # the finest two only past 10 mm (F25 from the finest reaching 25)
+SIZES, FINE_LENGTHS = (2.5, 1.25, 0.625, 0.3125, 0.15625), (40.0, 40.0, 20.0, 20.0, 20.0)
+TRAVELS = (25.0, 25.0, 25.0, 25.0, 11.0)       # the finest only past 10 mm (F25 from the finest reaching 25)
 THROUGH_CHECK = (2.5, 40.0)
 AROUND_CHECK = (128, 0.3125, 20.0, 11.0)       # elements around, size and fine length along, travel (mm)
 INCREMENT_CHECK = (0.3125, 20.0, 11.0, 0.015)   # size, fine length, travel (mm), the largest increment (of 25 mm)
