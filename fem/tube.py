@@ -585,8 +585,10 @@ class Tube:
 
 def _graded(blank: Blank) -> str:
     """The element lengths along of a graded blank for its summary (mm), or nothing."""
+    if blank.bounds is None:
+        return ""
     h = blank.element_lengths
-    return "" if blank.bounds is None else f", graded {h.min():.3g}-{h.max():.3g} mm"
+    return f", graded {h.min():.3g}-{h.max():.3g} mm"
 
 
 def _radial_lines(x: np.ndarray, blank: Blank) -> np.ndarray:

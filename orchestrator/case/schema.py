@@ -422,15 +422,14 @@ class Case(BaseModel):
                                  f"(1/{ELEMENT_ASPECT:g} of the {width * 1e3:.3g} mm around) to {coarse * 1e3:.3g} mm "
                                  f"(fem.along's elements, the coarsest)")
         if v["scene"] in ("bulge", "elbow"):
-            sizes = {"fem.around": width, "fem.along": tube.straight_length / default_along(tube, v["fem"])}
+            along = default_along(tube, v["fem"])
+            sizes = {"fem.around": (v["fem"].around, width), "fem.along": (along, tube.straight_length / along)}
             if fine is not None:
-                sizes["fem.fine_along"] = fine
+                sizes["fem.fine_along"] = (f"{fine * 1e3:.4g} mm", fine)
             lo, hi = ELEMENT_PER_BALL
-            for name, size in sizes.items():
+            for name, (value, size) in sizes.items():
                 if not lo * p.diameter <= size <= hi * p.diameter:
-                    value = getattr(v['fem'], name[4:])
-                    raise ValueError(f"{name} = {value * 1e3 if name == 'fem.fine_along' else value:.4g}"
-                                     f"{' mm' if name == 'fem.fine_along' else ''}: FEM elements {size * 1e3:.3g} mm "
+                    raise ValueError(f"{name} = {value}: FEM elements {size * 1e3:.3g} mm "
                                      f"{name[4:]} against particles.diameter = {p.diameter * 1e3:g} mm, "
                                      f"{size / p.diameter:.3g} ball diameters; allowed {lo:g} to {hi:g}")
         accelerated = v["accelerator"].mode != "off"

@@ -15,8 +15,8 @@ structured mesh (around × through × along, the nodes on the true circles), NLG
 *PLASTIC with no hardening, *RIGID BODY on the tip section. The study refines the
 element length along until the load at 10 mm of travel changes by less than 2 %, and
 checks the wall with two elements through it, the circumference with twice the
-elements around and the path with half the largest increment. Scratch decks and outputs go to
-``--work`` (outside the repo); the JSON keeps each run's force–travel curve.
+elements around and the path with half the largest increment. Scratch decks and outputs
+go to ``--work`` (outside the repo); the JSON keeps each run's force–travel curve.
 """
 from __future__ import annotations
 
@@ -38,14 +38,14 @@ D, T, LENGTH, E, NU, YIELD = 30.0, 0.3, 150.0, 200e3, 0.3, 250.0
 TRAVEL = 25.0                                  # mm, the tip's transverse travel
 DATA = Path(__file__).resolve().parent / "data" / "limit_point.json"
 TOLERANCE = 0.02                               # convergence: F(10 mm) of the two finest meshes along
-FINE_LENGTH = 20.0                             # mm from the base at the studied size (the kink forms within 10)
 # The study: sizes along (mm) near the base, each meshed so to FINE_LENGTHS mm (the coarse two ran first
-# with 40 mm: the kink turned out to lie within 10 mm of the base), the through check's size.
+# with 40 mm: the kink turned out to lie within 10 mm of the base), the checks' meshes.
 SIZES, FINE_LENGTHS = (2.5, 1.25, 0.625, 0.3125, 0.15625), (40.0, 40.0, 20.0, 20.0, 20.0)
 TRAVELS = (25.0, 25.0, 25.0, 25.0, 11.0)       # the finest only past 10 mm (F25 from the finest reaching 25)
 THROUGH_CHECK = (2.5, 40.0)
 AROUND_CHECK = (128, 0.3125, 20.0, 11.0)       # elements around, size and fine length along, travel (mm)
 INCREMENT_CHECK = (0.3125, 20.0, 11.0, 0.015)   # size, fine length, travel (mm), the largest increment (of 25 mm)
+CHECKS = ("through_check", "around_check", "increment_check")
 
 
 def mesh(around: int, through: int, along):
@@ -220,14 +220,19 @@ def run(around: int, through: int, along, work: Path, name: str | None = None, k
     return result
 
 
+def run_name(around: int, through: int, size: float, fine: float, travel: float, max_increment=None) -> str:
+    """The scratch name of a study run in ``--work``."""
+    return (f"a{around}_t{through}_h{size:g}_f{fine:g}" + ("" if travel == TRAVEL else f"_d{travel:g}")
+            + ("" if max_increment is None else f"_m{max_increment:g}"))
+
+
 def check(around: int, through: int, size: float, fine: float, travel: float, max_increment, runs: list,
           work: Path, known: dict) -> dict:
     """A run beside the study's run of the same ``size`` and ``fine`` length along (mm),
     ``around`` × ``through`` elements, to ``travel`` mm, with its largest increment
     ``max_increment`` (of 25 mm; None: the study's), and its relative changes against it."""
     kw = {} if max_increment is None else {"max_increment": max_increment}
-    name = (f"a{around}_t{through}_h{size:g}_f{fine:g}" + ("" if travel == TRAVEL else f"_d{travel:g}")
-            + ("" if max_increment is None else f"_m{max_increment:g}"))
+    name = run_name(around, through, size, fine, travel, max_increment)
     r = run(around, through, stations(LENGTH, size, fine), work, name=name, known=known, travel=travel, **kw)
     same = next(s for s in runs if s["element_along_mm"] == size and s["fine_length_mm"] == fine)
     r.update(fine_length_mm=fine, **{f"{k}_change": r[f"{k}_N"] / same[f"{k}_N"] - 1
@@ -263,23 +268,21 @@ def main(argv=None) -> int:
                          "(a fraction of 25 mm; the study's: 0.03); size 0: none")
     a = ap.parse_args(argv)
     old = json.loads(a.out.read_text()) if a.out.exists() else {}
-    known = {r["deck_sha256"]: r for r in old.get("runs", []) + [old.get(c) or {} for c in
-                                                                  ("through_check", "around_check", "increment_check")] if r}
+    known = {r["deck_sha256"]: r for r in old.get("runs", []) + [old.get(c) or {} for c in CHECKS] if r}
     runs = []
     for size, fine, travel in zip(a.sizes, a.fine_lengths, a.travels, strict=True):
-        r = run(a.around, 1, stations(LENGTH, size, fine), a.work, name=f"a{a.around}_t1_h{size:g}_f{fine:g}"
-                + ("" if travel == TRAVEL else f"_d{travel:g}"), known=known, travel=travel)
+        r = run(a.around, 1, stations(LENGTH, size, fine), a.work, name=run_name(a.around, 1, size, fine, travel),
+                known=known, travel=travel)
         runs.append({**r, "fine_length_mm": fine})
         print(f"{a.around} x 1, {size:g} mm along to {fine:g} mm ({r['along']} along): peak {r['peak_N']:.2f} N "
               f"at {r['peak_travel_mm']:.2f} mm, F10 {r['F10_N']:.2f}, F25 {r['F25_N']:.2f} N, "
               f"{r['time_s']:.0f} s", flush=True)
     checks = {}
-    for key, (around, through, size, fine, travel, step) in (
-            ("through_check", (a.around, 2, *a.through_check, TRAVEL, None)),
-            ("around_check", (a.around_check[0], 1, *a.around_check[1:], None)), ("increment_check", (a.around, 1, *a.increment_check))):
+    meshes = ((a.around, 2, *a.through_check, TRAVEL, None), (a.around_check[0], 1, *a.around_check[1:], None),
+              (a.around, 1, *a.increment_check))
+    for key, (around, through, size, fine, travel, step) in zip(CHECKS, meshes):
         if size > 0:
             checks[key] = check(int(around), int(through), size, fine, travel, step, runs, a.work, known)
-    full = [r for r in runs if r["reached_mm"] >= TRAVEL - 1e-6]
     full = [r for r in runs if r["reached_mm"] >= TRAVEL - 1e-6]
     change = {k: rs[-1][f"{k}_N"] / rs[-2][f"{k}_N"] - 1 if len(rs) > 1 else math.nan
               for k, rs in (("peak", runs), ("F10", runs), ("F25", full))}
@@ -291,10 +294,11 @@ def main(argv=None) -> int:
                 f"fine_length_mm, then x1.2 per element up to 5 mm",
         "reference": {"peak_N": runs[-1]["peak_N"], "peak_travel_mm": runs[-1]["peak_travel_mm"],
                       "F10_N": runs[-1]["F10_N"], "F25_N": full[-1]["F25_N"] if full else math.nan,
-                      "mesh": {k: runs[-1][k] for k in keys}, "mesh_F25": {k: full[-1][k] for k in keys} if full else None},
+                      "mesh": {k: runs[-1][k] for k in keys},
+                      "mesh_F25": {k: full[-1][k] for k in keys} if full else None},
         "convergence": {"criterion": "F10 of the two finest meshes along within 2 %", "changes": change,
                         "converged": abs(change["F10"]) < TOLERANCE},
-        "runs": runs, **{key: checks.get(key) for key in ("through_check", "around_check", "increment_check")}})
+        "runs": runs, **{key: checks.get(key) for key in CHECKS}})
     print(f"wrote {a.out}: changes between the two finest {change}")
     return 0
 
