@@ -44,6 +44,10 @@ from orchestrator.scenes.filler import FillerScene, SceneError, friction_mobilis
 
 PRECOMPRESS_STEPS = 20
 PRECOMPRESS_BACKOUT = 0.6   # ball diameters the punch face may back out of the tube's end to release the fill
+# Ball diameters of the first step back when the filler force is above its target: a pressed
+# filler unloads elastically, far stiffer than it compacted (the paper's elbow: 1,317 N at
+# 1.58 mm, 535 N at 0.79 mm; 0.64 mm back on that secant left 2,242 of its 84,254 contacts).
+PRECOMPRESS_PROBE = 0.01
 PRELOAD_SOLVES = 8      # FEM solves at stroke 0 at most, until the tube carries the filler's forces
 PRELOAD_TOLERANCE = 0.03  # to this share (preload_tube: the first increment gains little below)
 SECANT_MOTION = 1e-8    # m: the front plug's least motion between iterations for a column secant
@@ -152,16 +156,26 @@ class ElbowScene(Coupled, FillerScene):
         diameters per wall update, then a settle. Where the fill is tighter than that
         pressure the face backs out of the tube's end, at most PRECOMPRESS_BACKOUT ball
         diameters: through a wider gap balls escape (the default elbow at 0.9 diameters
-        lost 3), which stops the run, naming the cause."""
+        lost 3), which stops the run, naming the cause. The secant is of the branch the
+        face is on: the loose fill compacts as the face first pushes in; after a reversal it
+        unloads (or reloads) elastically, far stiffer, so that branch begins with a step of
+        PRECOMPRESS_PROBE diameters."""
         load, p = self.case.load, self.case.particles
         target = load.filler_pressure * math.pi * self.case.tube.bore_radius ** 2
         if target <= 0:
             return
-        force, stiffness = self.punch_push(self.measure()["walls"]), None
+        force, stiffness, last = self.punch_push(self.measure()["walls"]), None, 0.0
         for _ in range(PRECOMPRESS_STEPS):
             if abs(force - target) <= 0.05 * target:
                 break
-            step = 0.5 * p.diameter if stiffness is None else (target - force) / stiffness
+            if (target - force) * last < 0:       # a reversal: the filler unloads (or reloads) elastically
+                stiffness = None
+            if stiffness is not None:
+                step = (target - force) / stiffness
+            elif last == 0 and force < target:     # the loose fill compacts
+                step = 0.5 * p.diameter
+            else:
+                step = math.copysign(PRECOMPRESS_PROBE * p.diameter, target - force)
             step = float(np.clip(step, max(-0.5 * p.diameter, -PRECOMPRESS_BACKOUT * p.diameter - self.plug_offset),
                                  0.5 * p.diameter))
             if abs(step) < 1e-9 * p.diameter:     # backed out as far as the balls stay in
@@ -172,9 +186,9 @@ class ElbowScene(Coupled, FillerScene):
                 self.dem.set_walls(self.write_walls())
                 self.dem.run(load.follow_steps)
             new = self.punch_push(self.settle("precompress")["walls"])
-            if new > force and force > 0:
+            if new > 0 and (new - force) / step > 0:
                 stiffness = (new - force) / step
-            force = new
+            force, last = new, step
             self.say(f"precompress: punch face {self.plug_offset * 1e3:.3f} mm into the tube, filler force "
                      f"{force:.4g} N (target {target:.4g} N)")
         if abs(force - target) > 0.05 * target:

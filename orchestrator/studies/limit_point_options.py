@@ -35,6 +35,8 @@ OPTIONS = {
     "full_32_g0.625": dict(around=32, grading=(0.625, 20.0)),
     "selective_32_g1.25": dict(around=32, grading=(1.25, 20.0), volumetric_degree=2),
     "selective_32_g0.3125": dict(around=32, grading=(0.3125, 20.0), volumetric_degree=2),
+    # two elements through the wall: the fully plastic section's moment exact (one: 3 Gauss points, 0.86 of it)
+    "selective_32_t2_g0.625": dict(around=32, through=2, grading=(0.625, 20.0), volumetric_degree=2),
 }
 
 

@@ -13,9 +13,12 @@ whole tube's (twice the half model's reaction).
 The reference: CalculiX (ccx), C3D20R (20-node bricks, 2 × 2 × 2 Gauss points), a
 structured mesh (around × through × along, the nodes on the true circles), NLGEOM,
 *PLASTIC with no hardening, *RIGID BODY on the tip section. The study refines the
-element length along until the load at 10 mm of travel changes by less than 2 %, and
-checks the wall with two elements through it, the circumference with twice the
-elements around and the path with half the largest increment. Scratch decks and outputs
+element length along until the load at 10 mm of travel changes by less than 2 %
+(``--through``: one element through the wall, or more), and checks the wall with twice
+the elements through it, the circumference with twice the elements around and the path
+with half the largest increment. With one element through the wall its 2 Gauss points
+through the thickness carry 2/√3 of a fully plastic section's moment (σy t²/4); with
+two or more, split at the mid-surface, exactly that. Scratch decks and outputs
 go to ``--work`` (outside the repo); the JSON keeps each run's force–travel curve.
 """
 from __future__ import annotations
@@ -251,13 +254,15 @@ def main(argv=None) -> int:
     ap.add_argument("--work", type=Path, default=Path("/tmp/limit-point-ccx"), help="scratch folder for ccx")
     ap.add_argument("--out", type=Path, default=DATA)
     ap.add_argument("--around", type=int, default=64)
+    ap.add_argument("--through", type=int, default=1,
+                    help="elements through the wall of the study's runs (its through check: twice as many)")
     ap.add_argument("--sizes", type=float, nargs="+", default=list(SIZES),
                     help="element lengths along near the base (mm), coarsest first")
     ap.add_argument("--fine-lengths", type=float, nargs="+", default=list(FINE_LENGTHS),
                     help="per size: mm from the base meshed at the size, graded to 5 mm beyond")
     ap.add_argument("--travels", type=float, nargs="+", default=list(TRAVELS), help="per size: tip travel (mm)")
     ap.add_argument("--through-check", type=float, nargs=2, default=list(THROUGH_CHECK), metavar=("SIZE", "FINE"),
-                    help="the mesh of the two-elements-through check (size and fine length, mm; 0 0: none)")
+                    help="the mesh of the through check, twice the elements through the wall (size and fine length, mm; 0 0: none)")
     ap.add_argument("--around-check", type=float, nargs=4, default=list(AROUND_CHECK),
                     metavar=("AROUND", "SIZE", "FINE", "TRAVEL"),
                     help="the finer-around check: elements around, size and fine length along, travel (mm; size 0: "
@@ -271,15 +276,15 @@ def main(argv=None) -> int:
     known = {r["deck_sha256"]: r for r in old.get("runs", []) + [old.get(c) or {} for c in CHECKS] if r}
     runs = []
     for size, fine, travel in zip(a.sizes, a.fine_lengths, a.travels, strict=True):
-        r = run(a.around, 1, stations(LENGTH, size, fine), a.work, name=run_name(a.around, 1, size, fine, travel),
-                known=known, travel=travel)
+        r = run(a.around, a.through, stations(LENGTH, size, fine), a.work,
+                name=run_name(a.around, a.through, size, fine, travel), known=known, travel=travel)
         runs.append({**r, "fine_length_mm": fine})
-        print(f"{a.around} x 1, {size:g} mm along to {fine:g} mm ({r['along']} along): peak {r['peak_N']:.2f} N "
+        print(f"{a.around} x {a.through}, {size:g} mm along to {fine:g} mm ({r['along']} along): peak {r['peak_N']:.2f} N "
               f"at {r['peak_travel_mm']:.2f} mm, F10 {r['F10_N']:.2f}, F25 {r['F25_N']:.2f} N, "
               f"{r['time_s']:.0f} s", flush=True)
     checks = {}
-    meshes = ((a.around, 2, *a.through_check, TRAVEL, None), (a.around_check[0], 1, *a.around_check[1:], None),
-              (a.around, 1, *a.increment_check))
+    meshes = ((a.around, 2 * a.through, *a.through_check, TRAVEL, None),
+              (a.around_check[0], a.through, *a.around_check[1:], None), (a.around, a.through, *a.increment_check))
     for key, (around, through, size, fine, travel, step) in zip(CHECKS, meshes):
         if size > 0:
             checks[key] = check(int(around), int(through), size, fine, travel, step, runs, a.work, known)
@@ -290,7 +295,7 @@ def main(argv=None) -> int:
     write_json(a.out, {
         "problem": __doc__.split("\n\n")[1], "code": ccx_version(), "element": "C3D20R",
         "units": {"length": "mm", "force": "N (whole tube)"},
-        "mesh": f"{a.around} around (full circumference), graded along: each run's size from the base to its "
+        "mesh": f"{a.around} around (full circumference), {a.through} through the wall, graded along: each run's size from the base to its "
                 f"fine_length_mm, then x1.2 per element up to 5 mm",
         "reference": {"peak_N": runs[-1]["peak_N"], "peak_travel_mm": runs[-1]["peak_travel_mm"],
                       "F10_N": runs[-1]["F10_N"], "F25_N": full[-1]["F25_N"] if full else math.nan,
