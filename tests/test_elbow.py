@@ -196,3 +196,32 @@ def test_the_balls_stay_in_the_bore(elbow):
     ri = scene.fem.setup.blank.inner_radius
     radius = scene.case.particles.diameter / 2 / MM
     assert d.max() < ri - 0.9 * radius
+
+
+def test_a_fill_pressed_above_its_target_backs_out_on_its_elastic_branch(tmp_path):
+    """The small half elbow's settled fill presses the punch face with about 645 N; at
+    load.filler_pressure 0.2 MPa (136 N) the face only backs out, beginning with
+    PRECOMPRESS_PROBE diameters (the compaction rule had pushed it in 1 mm first, to
+    1,053 N), to within 5 % of the target; no ball leaves, the filler keeps 90 % of its
+    contacts."""
+    from orchestrator.scenes.elbow import PRECOMPRESS_PROBE
+    from orchestrator.stage import Stage
+
+    data = small_elbow()
+    data.update(symmetry="half")
+    data["load"]["filler_pressure"] = "0.2 MPa"
+    stage = Stage(parse_case(data), ROOT / "cases" / "elbow-small.toml", tmp_path)
+    scene = stage.scene
+    scene.open()
+    scene.fill()
+    contacts = len(scene.settle("settle")["pairs"])
+    scene.precompress()
+    pre, d = scene.precompression, stage.case.particles.diameter
+    steps = pre["steps"]
+    assert steps[0]["force_N"] > 2 * pre["target_N"]
+    assert steps[1]["offset_m"] == pytest.approx(-PRECOMPRESS_PROBE * d)
+    assert all(b["offset_m"] < a["offset_m"] for a, b in zip(steps[:-2], steps[1:-1]))    # backing out
+    assert abs(pre["force_N"] / pre["target_N"] - 1) <= 0.05 and pre["offset_m"] < 0
+    assert scene.dem.lmp.natoms == stage.case.particle_count
+    assert len(scene.measure()["pairs"]) > 0.9 * contacts
+    scene.close()

@@ -159,12 +159,14 @@ class ElbowScene(Coupled, FillerScene):
         lost 3), which stops the run, naming the cause. The secant is of the branch the
         face is on: the loose fill compacts as the face first pushes in; after a reversal it
         unloads (or reloads) elastically, far stiffer, so that branch begins with a step of
-        PRECOMPRESS_PROBE diameters."""
+        PRECOMPRESS_PROBE diameters. The face's offsets (m) and forces (N) are in
+        :attr:`precompression` ``steps``."""
         load, p = self.case.load, self.case.particles
         target = load.filler_pressure * math.pi * self.case.tube.bore_radius ** 2
         if target <= 0:
             return
         force, stiffness, last = self.punch_push(self.measure()["walls"]), None, 0.0
+        steps = [(self.plug_offset, force)]
         for _ in range(PRECOMPRESS_STEPS):
             if abs(force - target) <= 0.05 * target:
                 break
@@ -189,13 +191,15 @@ class ElbowScene(Coupled, FillerScene):
             if new > 0 and (new - force) / step > 0:
                 stiffness = (new - force) / step
             force, last = new, step
+            steps.append((self.plug_offset, force))
             self.say(f"precompress: punch face {self.plug_offset * 1e3:.3f} mm into the tube, filler force "
                      f"{force:.4g} N (target {target:.4g} N)")
         if abs(force - target) > 0.05 * target:
             self.say(f"warning: precompress: the filler force {force:.4g} N is not within 5 % of its target "
                      f"{target:.4g} N (load.filler_pressure), the punch face {self.plug_offset * 1e3:.3f} mm into "
                      "the tube")
-        self.precompression = {"offset_m": self.plug_offset, "force_N": force, "target_N": target}
+        self.precompression = {"offset_m": self.plug_offset, "force_N": force, "target_N": target,
+                               "steps": [{"offset_m": x, "force_N": f} for x, f in steps]}
         lost = self.case.particle_count - self.dem.lmp.natoms
         if lost > 0:        # the bed's ids are no longer 1..N: nothing after this could use them
             raise SceneError(f"precompress: {lost} of {self.case.particle_count} balls left the tube through the gap "
