@@ -18,11 +18,13 @@ ROOT = Path(__file__).resolve().parents[1]
 
 def test_the_grading_is_the_one_the_calculix_reference_ran():
     """The element boundaries of each stored run of the limit-point study (the decks'
-    SHA-256 in orchestrator/studies/data/limit_point.json) come again from stations():
-    the runs stay reusable, and the benchmark's mesh is the reference's."""
+    SHA-256 in orchestrator/studies/data/limit_point.json, and in its two-through series)
+    come again from stations(): the runs stay reusable, and the benchmark's mesh is the
+    reference's."""
     from orchestrator.studies.limit_point_reference import DATA, LENGTH, deck
     data = json.loads(DATA.read_text())
-    for r in data["runs"][:3] + [data["through_check"]]:
+    two = json.loads(DATA.with_name("limit_point_two_through.json").read_text())
+    for r in data["runs"][:3] + [data["through_check"]] + two["runs"]:
         bounds = stations(LENGTH, r["element_along_mm"], r["fine_length_mm"])
         text = deck(r["around"], r["through"], bounds, travel=r["reached_mm"])
         assert len(bounds) - 1 == r["along"]

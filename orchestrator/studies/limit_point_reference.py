@@ -272,8 +272,10 @@ def main(argv=None) -> int:
                     help="the smaller-increment check: size and fine length along, travel (mm), the largest increment "
                          "(a fraction of 25 mm; the study's: 0.03); size 0: none")
     a = ap.parse_args(argv)
-    old = json.loads(a.out.read_text()) if a.out.exists() else {}
-    known = {r["deck_sha256"]: r for r in old.get("runs", []) + [old.get(c) or {} for c in CHECKS] if r}
+    known = {}           # the runs of this study's file and of the default one (another --through's checks)
+    for path in {DATA, a.out}:
+        old = json.loads(path.read_text()) if path.exists() else {}
+        known.update({r["deck_sha256"]: r for r in old.get("runs", []) + [old.get(c) or {} for c in CHECKS] if r})
     runs = []
     for size, fine, travel in zip(a.sizes, a.fine_lengths, a.travels, strict=True):
         r = run(a.around, a.through, stations(LENGTH, size, fine), a.work,
