@@ -109,7 +109,7 @@ def tube_setup(case) -> TubeSetup:
     f, tube = case.fem, case.tube
     stations = case.fem_stations
     blank = Blank(tube.outer_diameter / 2 / MM, tube.wall_thickness / MM, tube.straight_length / MM,
-                  around=f.around, along=case.fem_along, half=case.half,
+                  around=f.around, through=f.through, along=case.fem_along, half=case.half,
                   bounds=None if stations is None else tuple(stations / MM))
     steel = Steel(young=f.young_modulus / PA_PER_MPA, poisson=f.poisson_ratio,
                   yield_stress=None if f.yield_stress is None else f.yield_stress / PA_PER_MPA,

@@ -69,6 +69,7 @@ BAD = {
     "unknown linear solver": (edit("accelerator", "linear_solver", "magic"), "accelerator.linear_solver"),
     "accelerator tolerance 0": (edit("accelerator", "tolerance", 0.0), "accelerator.tolerance"),
     "fem elements around not in quarters": (edit("fem", "around", 30), "fem.around"),
+    "fem five elements through the wall": (edit("fem", "through", 5), "fem.through"),
     "fem poisson ratio 0.5": (edit("fem", "poisson_ratio", 0.5), "fem.poisson_ratio"),
     "fem young modulus with wrong unit": (edit("fem", "young_modulus", "200 GPa m"), "fem.young_modulus"),
     "elbow without a bend": (edit(None, "scene", "elbow"), "tube.bend_angle"),
@@ -165,7 +166,8 @@ def test_help_on_every_subcommand(flag):
 
 
 def test_the_fem_element_reaches_the_tube():
-    """fem.element picks the P2 hex's integration (fem.solid.ELEMENTS) through the FEM adapter."""
+    """fem.element picks the P2 hex's integration (fem.solid.ELEMENTS) and fem.through the
+    elements through the wall, through the FEM adapter."""
     from adapters.fem import tube_setup
     from fem.solid import ELEMENTS
 
@@ -174,6 +176,9 @@ def test_the_fem_element_reaches_the_tube():
     data["fem"]["element"] = "selective"
     setup = tube_setup(parse_case(data))
     assert setup.element == "selective" and ELEMENTS[setup.element][1] == 2
+    assert setup.blank.through == 1
+    data["fem"]["through"] = 2
+    assert tube_setup(parse_case(data)).blank.through == 2
 
 
 def test_an_elbow_too_coarse_for_the_softening_branch_is_warned_naming_fem_along():

@@ -265,6 +265,8 @@ class Fem(Section):
     austenitic stainless, E 190–206 GPa, ν 0.3, σ0.2 200–260 MPa. No yield_stress: elastic."""
     around: int = Field(64, ge=8, le=1024)
     along: Optional[int] = Field(None, ge=1, le=100000)    # default: elements about as long as wide
+    # elements through the wall: past the limit point one carries 0.861 of a plastic hinge's moment, two exactly
+    through: int = Field(1, ge=1, le=4)
     young_modulus: float = Q("Pa", 200e9, gt=0, le=1e12)
     poisson_ratio: float = Field(0.3, gt=-1.0, lt=0.5)
     yield_stress: Optional[float] = Q("Pa", None, gt=0)
