@@ -165,16 +165,16 @@ class ElbowScene(Coupled, FillerScene):
         target = load.filler_pressure * math.pi * self.case.tube.bore_radius ** 2
         if target <= 0:
             return
-        force, stiffness, last = self.punch_push(self.measure()["walls"]), None, 0.0
+        force, stiffness, last, elastic = self.punch_push(self.measure()["walls"]), None, 0.0, False
         steps = [(self.plug_offset, force)]
         for _ in range(PRECOMPRESS_STEPS):
             if abs(force - target) <= 0.05 * target:
                 break
             if (target - force) * last < 0:       # a reversal: the filler unloads (or reloads) elastically
-                stiffness = None
+                stiffness, elastic = None, True
             if stiffness is not None:
                 step = (target - force) / stiffness
-            elif last == 0 and force < target:     # the loose fill compacts
+            elif not elastic and force < target:   # the loose fill compacts
                 step = 0.5 * p.diameter
             else:
                 step = math.copysign(PRECOMPRESS_PROBE * p.diameter, target - force)
