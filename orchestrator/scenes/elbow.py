@@ -166,7 +166,7 @@ class ElbowScene(Coupled, FillerScene):
         if target <= 0:
             return
         force, stiffness, last, elastic = self.punch_push(self.measure()["walls"]), None, 0.0, False
-        steps = [(self.plug_offset, force)]
+        steps = [{"offset_m": self.plug_offset, "force_N": force}]
         for _ in range(PRECOMPRESS_STEPS):
             if abs(force - target) <= 0.05 * target:
                 break
@@ -191,7 +191,7 @@ class ElbowScene(Coupled, FillerScene):
             if new > 0 and (new - force) / step > 0:
                 stiffness = (new - force) / step
             force, last = new, step
-            steps.append((self.plug_offset, force))
+            steps.append({"offset_m": self.plug_offset, "force_N": force})
             self.say(f"precompress: punch face {self.plug_offset * 1e3:.3f} mm into the tube, filler force "
                      f"{force:.4g} N (target {target:.4g} N)")
         if abs(force - target) > 0.05 * target:
@@ -199,7 +199,7 @@ class ElbowScene(Coupled, FillerScene):
                      f"{target:.4g} N (load.filler_pressure), the punch face {self.plug_offset * 1e3:.3f} mm into "
                      "the tube")
         self.precompression = {"offset_m": self.plug_offset, "force_N": force, "target_N": target,
-                               "steps": [{"offset_m": x, "force_N": f} for x, f in steps]}
+                               "steps": steps}
         lost = self.case.particle_count - self.dem.lmp.natoms
         if lost > 0:        # the bed's ids are no longer 1..N: nothing after this could use them
             raise SceneError(f"precompress: {lost} of {self.case.particle_count} balls left the tube through the gap "

@@ -198,8 +198,9 @@ def run(around: int, through: int, along, work: Path, name: str | None = None, k
     name = name or f"tube_a{around}_t{through}_l{n_along}"
     text = deck(around, through, along, **kw)
     digest = hashlib.sha256(text.encode()).hexdigest()
-    if digest in (known or {}):       # the data file writes NaN as "nan"
-        return {**known[digest], **{k: float(known[digest][k]) for k in ("peak_N", "F10_N", "F25_N")}}
+    if digest in (known or {}):       # the run's own record, not a check's comparisons; the data file writes NaN as "nan"
+        return {**{k: v for k, v in known[digest].items() if not k.endswith("_change")},
+                **{k: float(known[digest][k]) for k in ("peak_N", "F10_N", "F25_N")}}
     saved = work / f"{name}.json"
     if saved.exists() and json.loads(saved.read_text()).get("deck_sha256") == digest:
         return json.loads(saved.read_text())
