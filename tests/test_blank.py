@@ -21,9 +21,9 @@ def test_the_grading_is_the_one_the_calculix_reference_ran():
     SHA-256 in orchestrator/studies/data/limit_point.json, and in its two-through series)
     come again from stations(): the runs stay reusable, and the benchmark's mesh is the
     reference's."""
-    from orchestrator.studies.limit_point_reference import DATA, LENGTH, deck
+    from orchestrator.studies.limit_point_reference import DATA, LENGTH, TWO_THROUGH, deck
     data = json.loads(DATA.read_text())
-    two = json.loads(DATA.with_name("limit_point_two_through.json").read_text())
+    two = json.loads(TWO_THROUGH.read_text())
     for r in data["runs"][:3] + [data["through_check"]] + two["runs"]:
         bounds = stations(LENGTH, r["element_along_mm"], r["fine_length_mm"])
         text = deck(r["around"], r["through"], bounds, travel=r["reached_mm"])
@@ -92,10 +92,11 @@ def test_a_fine_zone_is_for_the_elbow_only():
 
 def test_the_fine_elbow_case_is_the_default_on_the_mesh_the_rule_asks_for():
     """cases/elbow-fine.toml differs from cases/elbow.toml only in its FEM blank, and meets
-    the softening branch's rule (no warning): 0.625 mm over the stroke, selective, 131 along."""
+    the softening branch's rule (no warning): 0.3125 mm over the stroke, two through the wall,
+    selective, 247 along."""
     from orchestrator.case import load_case, softening_resolution
     fine, default = load_case(ROOT / "cases" / "elbow-fine.toml"), load_case(ROOT / "cases" / "elbow.toml")
     assert softening_resolution(fine)["warning"] is None and softening_resolution(default)["warning"]
-    assert fine.fem_along == 131 and fine.fem.element == "selective"
+    assert fine.fem_along == 247 and fine.fem.through == 2 and fine.fem.element == "selective"
     for section in ("tube", "die", "particles", "dem", "load", "coupling"):
         assert getattr(fine, section) == getattr(default, section), section

@@ -182,18 +182,20 @@ def test_the_fem_element_reaches_the_tube():
 
 
 def test_an_elbow_too_coarse_for_the_softening_branch_is_warned_naming_fem_along():
-    """Past its limit point the tube needs elements along of the benchmark's 0.625 mm
-    (0.171 of the wrinkle half-wavelength 1.728 √(r t) = 3.65 mm at D 30, t 0.3) over the
-    stroke, with selective integration: a uniform 3 mm mesh with full integration is
-    warned naming fem.along and fem.element, a fine zone shorter than the stroke naming
-    fem.fine_length; none with fem.fine_along = 0.625 mm and selective integration."""
+    """Past its limit point the tube needs elements along of the benchmark's 0.3125 mm
+    (0.0857 of the wrinkle half-wavelength 1.728 √(r t) = 3.65 mm at D 30, t 0.3) over the
+    stroke, two elements through the wall and selective integration: a uniform 3 mm mesh
+    with full integration, one through, is warned naming fem.along, fem.element and
+    fem.through, a fine zone shorter than the stroke naming fem.fine_length; none with
+    fem.fine_along = 0.3125 mm, fem.through = 2 and selective integration."""
     data = tomllib.loads((ROOT / "cases" / "elbow.toml").read_text())
-    data["fem"].update(element="full")
+    data["fem"].update(element="full", through=1)
     data["fem"].pop("fine_along", None)
     coarse = softening_resolution(parse_case(data))
-    assert abs(coarse["half_wavelength_mm"] - 3.647) < 1e-3 and abs(coarse["limit_mm"] - 0.625) < 1e-9
+    assert abs(coarse["half_wavelength_mm"] - 3.647) < 1e-3 and abs(coarse["limit_mm"] - 0.3125) < 1e-9
     assert "fem.along = 36 (3.06 mm along)" in coarse["warning"] and 'fem.element = "full"' in coarse["warning"]
-    data["fem"].update(fine_along="0.625 mm", fine_length="40 mm", element="selective")
+    assert "fem.through = 1" in coarse["warning"]
+    data["fem"].update(fine_along="0.3125 mm", fine_length="40 mm", element="selective", through=2)
     short = softening_resolution(parse_case(data))
     assert short["warning"].startswith("fem.fine_length = 40 mm, less than the stroke 70.7 mm")
     del data["fem"]["fine_length"]

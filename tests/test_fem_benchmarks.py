@@ -73,7 +73,7 @@ def test_the_options_study_takes_a_stored_option_from_its_data_file(tmp_path, mo
     out = tmp_path / "options.json"
     out.write_text(json.dumps(stored))
     assert study.main(["--only", "selective_32_g0.625", "--out", str(out), "--work", str(tmp_path / "work")]) == 0
-    again, reference = json.loads(out.read_text()), json.loads(study.DATA.read_text())["reference"]
+    again, reference = json.loads(out.read_text()), json.loads(study.TWO_THROUGH.read_text())["reference"]
     assert again["options"].keys() == stored["options"].keys() and again["reference"] == reference
     for name, r in stored["options"].items():
         assert again["options"][name]["F10_N"] == r["F10_N"]

@@ -31,11 +31,15 @@ ELEMENT_ASPECT = 10.0
 ELEMENT_PER_BALL = (0.125, 4.0)
 # The tube past its limit point (wrinkling, ovalisation, the collapse behind the plug): on the
 # limit-point benchmark (D 30 mm, t 0.3 mm; docs/validation.md) the peak and the load 10 mm of travel
-# past it are within 3 % of the CalculiX reference with elements along of 0.625 mm and selective
-# integration (+6.1 % at 25 mm; 1.25 mm: +12.5 % at 10 mm; 3 mm with full integration: +100 %). A
-# case's elements along where the tube bends are held to the same fraction of its own thin wall's
+# past it are within 1 % of the CalculiX reference (two elements through the wall) with elements along
+# of 0.3125 mm, two through the wall and selective integration (0.625 mm: +3.4 % at 10 mm; one through:
+# a plastic hinge carries 0.861 of its moment; 3 mm with full integration: twice the load). A case's
+# elements along where the tube bends are held to the same fraction of its own thin wall's
 # axisymmetric wrinkle half-wavelength 1.728 √(r t) (r the mid-surface radius; 3.65 mm there).
-SOFTENING_ELEMENT = (0.625e-3, 30e-3, 0.3e-3)      # m: the element along, the D and t it was validated on
+SOFTENING_ELEMENT = (0.3125e-3, 30e-3, 0.3e-3)     # m: the element along, the D and t it was validated on
+# Elements through the wall past the limit point: a plastic hinge's moment σy t²/4 is carried exactly by two
+# (|z| linear in each), by one at 0.861 of it (3 Gauss points through).
+SOFTENING_THROUGH = 2
 # Elements along behind the fine zone (fem.fine_along) grow by this factor each, up to fem.along's length.
 FINE_GROWTH = 1.2
 # compress: the longest slide of the bore along the pressed filler, in ball diameters. The
@@ -68,17 +72,20 @@ def softening_resolution(case: "Case") -> dict:
         short.append(f"fem.fine_length = {fine_length * 1e3:.3g} mm, less than the stroke {case.load.stroke * 1e3:.3g} mm")
     if fem.element != "selective":
         short.append(f"fem.element = \"{fem.element}\"")
+    if fem.through < SOFTENING_THROUGH:
+        short.append(f"fem.through = {fem.through}")
     warning = None
     if short:
         warning = (", ".join(short) + ": past the tube's limit point (wrinkling, ovalisation, the collapse behind "
-                   f"the plug) the FEM is too stiff: on the limit-point benchmark it comes within 3 % of the reference "
-                   f"10 mm past the peak only with elements of at most {limit * 1e3:.3g} mm along here ("
-                   f"{limit / half_wave:.3g} of the wrinkle half-wavelength 1.728 √(r t) = {half_wave * 1e3:.3g} mm) "
-                   "and selective integration, i.e. fem.fine_along ≤ "
-                   f"{limit * 1e3:.3g} mm over at least the stroke (fem.fine_length) and fem.element = \"selective\"; "
-                   "3 mm elements with full integration carry twice its load there (docs/validation.md)")
+                   "the plug) the FEM is too stiff: on the limit-point benchmark it comes within 3 % of the finest "
+                   f"reference run 10 mm past the peak only with elements of at most {limit * 1e3:.3g} mm along here "
+                   f"({limit / half_wave:.3g} of the wrinkle half-wavelength 1.728 √(r t) = {half_wave * 1e3:.3g} mm), "
+                   f"{SOFTENING_THROUGH} through the wall and selective integration, i.e. fem.fine_along ≤ "
+                   f"{limit * 1e3:.3g} mm over at least the stroke (fem.fine_length), "
+                   f"fem.through ≥ {SOFTENING_THROUGH} and fem.element = \"selective\"; 3 mm elements with full "
+                   "integration carry twice its load there (docs/validation.md)")
     return {"element_along_mm": along * 1e3, "limit_mm": limit * 1e3, "half_wavelength_mm": half_wave * 1e3,
-            "fine_length_mm": fine_length * 1e3, "element": fem.element, "warning": warning}
+            "fine_length_mm": fine_length * 1e3, "element": fem.element, "through": fem.through, "warning": warning}
 
 
 def fine_zone(case: "Case") -> float:

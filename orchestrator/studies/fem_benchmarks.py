@@ -18,8 +18,8 @@ from dolfinx import fem
 from fem.material import Steel
 from fem.solid import Solid
 from meshes.blank import FRONT, INNER, REAR, SYMMETRY, Blank, build, stations
-from orchestrator.case import SOFTENING_ELEMENT
-from orchestrator.studies.limit_point_reference import DATA, LENGTH, YIELD, summarise
+from orchestrator.case import SOFTENING_ELEMENT, SOFTENING_THROUGH
+from orchestrator.studies.limit_point_reference import LENGTH, TWO_THROUGH, YIELD, summarise
 
 D, T, E, NU = 30.0, 0.3, 200e3, 0.3
 ELASTIC = Steel(young=E, poisson=NU)
@@ -400,19 +400,21 @@ def tip_driven_cantilever(around: int = 32, along: int = 50, through: int = 1, t
 
 
 def limit_point_reference() -> dict:
-    """The CalculiX study of the limit point (orchestrator/studies/data/limit_point.json)."""
-    return json.loads(DATA.read_text())
+    """The CalculiX study of the limit point, two elements through the wall
+    (orchestrator/studies/data/limit_point_two_through.json)."""
+    return json.loads(TWO_THROUGH.read_text())
 
 
-# cases/elbow-fine.toml's element: 32 around, selective integration, SOFTENING_ELEMENT along over the 20 mm
-# from the base where the kink forms (graded beyond, as the reference).
-LIMIT_POINT_ELEMENT = dict(around=32, grading=(SOFTENING_ELEMENT[0] * 1e3, 20.0), volumetric_degree=2)
+# cases/elbow-fine.toml's element: 32 around, SOFTENING_THROUGH through the wall, selective integration,
+# SOFTENING_ELEMENT along over the 20 mm from the base where the kink forms (graded beyond, as the reference).
+LIMIT_POINT_ELEMENT = dict(around=32, through=SOFTENING_THROUGH, grading=(SOFTENING_ELEMENT[0] * 1e3, 20.0),
+                           volumetric_degree=2)
 
 
 def limit_point(fine: bool = True, **options) -> dict:
     """The tube past its limit point (:func:`tip_driven_cantilever` with
     LIMIT_POINT_ELEMENT, cases/elbow-fine.toml's element, unless ``options`` say otherwise)
-    against the CalculiX reference (orchestrator/studies/data/limit_point.json): the peak
+    against the CalculiX reference (orchestrator/studies/data/limit_point_two_through.json): the peak
     load and the loads at 10 and 25 mm of tip travel (error: the largest relative
     one; tolerance 3 %; whether the reference met its own convergence criterion is
     carried along). ``fine`` False: to 10 mm only (peak and F10)."""

@@ -1,5 +1,5 @@
 """The tube past its limit point: the project's element and mesh options against the CalculiX
-reference (orchestrator/studies/data/limit_point.json).
+reference (orchestrator/studies/data/limit_point_two_through.json).
 
 ``python3 -m orchestrator.studies.limit_point_options`` (``make limit-point-options``,
 long) runs :func:`orchestrator.studies.fem_benchmarks.tip_driven_cantilever` for each
@@ -16,9 +16,9 @@ import argparse
 import json
 from pathlib import Path
 
-from orchestrator.studies.limit_point_reference import DATA
+from orchestrator.studies.limit_point_reference import TWO_THROUGH
 
-OUT = DATA.with_name("limit_point_options.json")
+OUT = TWO_THROUGH.with_name("limit_point_options.json")
 
 # name → tip_driven_cantilever options; 32 around and 50 along (3 mm) are the default elbow's size, the graded
 # selective_32_g0.625 cases/elbow-fine.toml's element (fem_benchmarks.LIMIT_POINT_ELEMENT)
@@ -37,6 +37,7 @@ OPTIONS = {
     "selective_32_g0.3125": dict(around=32, grading=(0.3125, 20.0), volumetric_degree=2),
     # two elements through the wall: the fully plastic section's moment exact (one: 3 Gauss points, 0.86 of it)
     "selective_32_t2_g0.625": dict(around=32, through=2, grading=(0.625, 20.0), volumetric_degree=2),
+    "selective_32_t2_g0.3125": dict(around=32, through=2, grading=(0.3125, 20.0), volumetric_degree=2),
 }
 
 
@@ -53,7 +54,7 @@ def main(argv=None) -> int:
     ap.add_argument("--work", type=Path, default=Path("/tmp/limit-point-options"))
     ap.add_argument("--out", type=Path, default=OUT)
     ap.add_argument("--only", nargs="+", choices=list(OPTIONS), default=list(OPTIONS))
-    ap.add_argument("--reference", type=Path, default=DATA, help="the reference JSON")
+    ap.add_argument("--reference", type=Path, default=TWO_THROUGH, help="the reference JSON")
     a = ap.parse_args(argv)
     reference = json.loads(a.reference.read_text())["reference"]
     a.work.mkdir(parents=True, exist_ok=True)

@@ -40,6 +40,9 @@ from meshes.blank import stations
 D, T, LENGTH, E, NU, YIELD = 30.0, 0.3, 150.0, 200e3, 0.3, 250.0
 TRAVEL = 25.0                                  # mm, the tip's transverse travel
 DATA = Path(__file__).resolve().parent / "data" / "limit_point.json"
+# The series with two elements through the wall (a plastic hinge's moment exact; C3D20R one through: 1.155 of
+# it), run by `make limit-point-reference` after the one above: the reference of the benchmark and options.
+TWO_THROUGH = DATA.with_name("limit_point_two_through.json")
 TOLERANCE = 0.02                               # convergence: F(10 mm) of the two finest meshes along
 # The study: sizes along (mm) near the base, each meshed so to FINE_LENGTHS mm (the coarse two ran first
 # with 40 mm: the kink turned out to lie within 10 mm of the base), the checks' meshes.
