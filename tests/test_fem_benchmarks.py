@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import pytest
 
@@ -78,3 +79,16 @@ def test_the_options_study_takes_a_stored_option_from_its_data_file(tmp_path, mo
     for name, r in stored["options"].items():
         assert again["options"][name]["F10_N"] == r["F10_N"]
         assert again["options"][name]["errors"] == pytest.approx(study.errors(r, reference))
+
+
+def test_the_benchmark_runs_the_element_the_rule_asks_for_and_the_options_study_measured():
+    """limit_point's element is cases/elbow-fine.toml's and the rule's (SOFTENING_ELEMENT
+    along, SOFTENING_THROUGH through the wall, selective) and the stored option
+    selective_32_t2_g0.3125, whose loads docs/validation.md quotes for the benchmark."""
+    from orchestrator.case import SOFTENING_ELEMENT, SOFTENING_THROUGH, load_case
+    from orchestrator.studies import limit_point_options as study
+    fine = load_case(Path(__file__).resolve().parents[1] / "cases" / "elbow-fine.toml")
+    assert benchmarks.LIMIT_POINT_ELEMENT == study.OPTIONS["selective_32_t2_g0.3125"]
+    assert (fine.fem.fine_along, fine.fem.through) == (SOFTENING_ELEMENT[0], SOFTENING_THROUGH)
+    stored = json.loads(study.OUT.read_text())["options"]["selective_32_t2_g0.3125"]
+    assert stored["options"] == json.loads(json.dumps(benchmarks.LIMIT_POINT_ELEMENT))

@@ -21,7 +21,7 @@ from orchestrator.studies.limit_point_reference import TWO_THROUGH
 OUT = TWO_THROUGH.with_name("limit_point_options.json")
 
 # name → tip_driven_cantilever options; 32 around and 50 along (3 mm) are the default elbow's size, the graded
-# selective_32_g0.625 cases/elbow-fine.toml's element (fem_benchmarks.LIMIT_POINT_ELEMENT)
+# two-through selective_32_t2_g0.3125 cases/elbow-fine.toml's element (fem_benchmarks.LIMIT_POINT_ELEMENT)
 OPTIONS = {
     "full_32x50": dict(around=32, along=50),
     "full_64x50": dict(around=64, along=50),
