@@ -31,9 +31,10 @@ ELEMENT_ASPECT = 10.0
 ELEMENT_PER_BALL = (0.125, 4.0)
 # The tube past its limit point (wrinkling, ovalisation, the collapse behind the plug): on the
 # limit-point benchmark (D 30 mm, t 0.3 mm; docs/validation.md) the peak and the load 10 mm of travel
-# past it are within 1 % of the CalculiX reference (two elements through the wall) with elements along
-# of 0.3125 mm, two through the wall and selective integration (0.625 mm: +3.4 % at 10 mm; one through:
-# a plastic hinge carries 0.861 of its moment; 3 mm with full integration: twice the load). A case's
+# past it are within 1 % and 3 % of the finest CalculiX run (two elements through the wall), and the curve
+# within 2.2 % of CalculiX's on the same mesh, with elements along of 0.3125 mm, two through the wall and
+# selective integration (0.625 mm: +6.5 % at 10 mm; one through: a plastic hinge carries 0.861 of its
+# moment; 3 mm with full integration: twice the load). A case's
 # elements along where the tube bends are held to the same fraction of its own thin wall's
 # axisymmetric wrinkle half-wavelength 1.728 √(r t) (r the mid-surface radius; 3.65 mm there).
 SOFTENING_ELEMENT = (0.3125e-3, 30e-3, 0.3e-3)     # m: the element along, the D and t it was validated on
