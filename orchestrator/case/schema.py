@@ -34,13 +34,11 @@ ELEMENT_PER_BALL = (0.125, 4.0)
 # past it are within 1 % and 3 % of the finest CalculiX run (two elements through the wall), and the curve
 # within 2.2 % of CalculiX's on the same mesh, with elements along of 0.3125 mm, two through the wall and
 # selective integration (0.625 mm: +6.5 % at 10 mm; one through: a plastic hinge carries 0.861 of its
-# moment; 3 mm with full integration: twice the load). A case's
-# elements along where the tube bends are held to the same fraction of its own thin wall's
-# axisymmetric wrinkle half-wavelength 1.728 √(r t) (r the mid-surface radius; 3.65 mm there).
+# moment; 3 mm with full integration: twice the load). A case's elements along where the tube bends
+# are held to the same fraction of its own thin wall's axisymmetric wrinkle half-wavelength
+# 1.728 √(r t) (r the mid-surface radius; 3.65 mm there).
 SOFTENING_ELEMENT = (0.3125e-3, 30e-3, 0.3e-3)     # m: the element along, the D and t it was validated on
-# Elements through the wall past the limit point: a plastic hinge's moment σy t²/4 is carried exactly by two
-# (|z| linear in each), by one at 0.861 of it (3 Gauss points through).
-SOFTENING_THROUGH = 2
+SOFTENING_THROUGH = 2                              # elements through the wall (fem.through: why two)
 # Elements along behind the fine zone (fem.fine_along) grow by this factor each, up to fem.along's length.
 FINE_GROWTH = 1.2
 # compress: the longest slide of the bore along the pressed filler, in ball diameters. The
@@ -273,7 +271,8 @@ class Fem(Section):
     austenitic stainless, E 190–206 GPa, ν 0.3, σ0.2 200–260 MPa. No yield_stress: elastic."""
     around: int = Field(64, ge=8, le=1024)
     along: Optional[int] = Field(None, ge=1, le=100000)    # default: elements about as long as wide
-    # elements through the wall: past the limit point one carries 0.861 of a plastic hinge's moment, two exactly
+    # elements through the wall: past the limit point a plastic hinge's moment σy t²/4 is carried exactly by
+    # two (|z| linear in each), by one at 0.861 of it (3 Gauss points through)
     through: int = Field(1, ge=1, le=4)
     young_modulus: float = Q("Pa", 200e9, gt=0, le=1e12)
     poisson_ratio: float = Field(0.3, gt=-1.0, lt=0.5)
