@@ -11,7 +11,7 @@ export OPENBLAS_NUM_THREADS = 1
 DEBIAN_PACKAGES = liggghts libliggghts-dev liggghts-doc python3-dolfinx python3-gmsh \
 	python3-meshio python3-mpi4py python3-h5py python3-scipy python3-matplotlib \
 	python3-pytest python3-tqdm python3-pint python3-pydantic openmpi-bin libopenblas0-pthread calculix-ccx \
-	python3-pytest-xdist
+	python3-pytest-xdist libmumps-5.5 libmetis5
 STAMP = .cache/setup.stamp
 
 .PHONY: setup run test test-fast settle compress bulge compare-bulge elbow elbow-fine elbow-stiff elbow-paper compare-elbow compare-elbow-short elbow-small compare-half tradeoff tradeoff-elbow settle-mpi elbow-mpi mpi-small bench-accel bench-solve extremes kn-sweep scheme-independence relax-study validate-fem limit-point-reference limit-point-options push-bend perf-fem clean

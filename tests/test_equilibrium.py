@@ -274,6 +274,40 @@ def test_a_push_on_a_known_network_is_the_direct_solution():
     assert sol.newton_iterations == 1 and sol.factorisations == 1 and sol.symbolic == 1
 
 
+def test_normal_load_is_the_transposed_operator():
+    """B_nᵀ f scattered contact by contact (the Newton's gradient) equals the CSR
+    operator's transpose product, walls and pairs, with and without spins."""
+    net, _ = elbow_bed()
+    f = np.random.default_rng(3).standard_normal(net.m)
+    for rotations in (False, True):
+        np.testing.assert_allclose(net.normal_load(f, rotations), net.normal_operator(rotations).T @ f,
+                                   rtol=1e-12, atol=1e-12 * np.abs(f).max())
+
+
+def test_split_leaves_no_edge_between_parts():
+    """METIS' split of the elbow bed's node graph among 2, 3 and 4 ranks: no pattern
+    entry joins two parts' interiors, every part holds nodes, a power of 2 is balanced
+    within 10 % and the separator is a small share; the nested-dissection order is a
+    permutation."""
+    from orchestrator.accelerator.ordering import nested_dissection, split
+    from orchestrator.accelerator.stiffness import Pattern
+
+    net, _ = elbow_bed()
+    start, col = Pattern(net, False).graph
+    row = np.repeat(np.arange(len(start) - 1), np.diff(start))
+    for parts in (2, 3, 4):
+        part = split(start, col, parts)
+        inner = (part[row] >= 0) & (part[col] >= 0)
+        assert not np.any(inner & (part[row] != part[col]))
+        sizes = np.bincount(part[part >= 0], minlength=parts)
+        assert len(sizes) == parts and sizes.min() > 0
+        if parts in (2, 4):
+            assert sizes.max() < 1.1 * sizes.min()
+        assert np.count_nonzero(part < 0) < 0.15 * net.n
+    order = nested_dissection(start, col)
+    assert np.array_equal(np.sort(order), np.arange(net.n))
+
+
 def elbow_bed() -> tuple[Network, np.ndarray]:
     """The frictional filler of the coupled elbow (cases/elbow-small.toml at the Hertz
     stiffness, 1,945 balls, μ 0.05) as the accelerator pulled it after a wall change: its
@@ -299,17 +333,20 @@ def test_a_newton_step_on_a_bed_with_floppy_modes_descends():
 
 def test_one_symbolic_analysis_per_pattern():
     """A load that opens contacts over several Newton steps (the chain under 3 kn δ0):
-    every step refactorises numerically on the network's one pattern; PETSc counts one
-    symbolic Cholesky analysis for the whole solve."""
-    from petsc4py import PETSc
+    every step refactorises numerically on the network's one pattern; MUMPS ran one
+    symbolic analysis for the whole solve and one numeric factorisation per step."""
+    from orchestrator.accelerator.stiffness import LinearSolver, Pattern
 
-    PETSc.Log.begin()
-    event = PETSc.Log.Event("MatCholFctrSym")
-    before = event.getPerfInfo()["count"]
     net, force = chain(3 * KN * D0)
     sol = solve(net, force, settings=Settings(geometric=False))
     assert sol.status == "converged" and sol.active_set_changes >= 2 and sol.factorisations >= 2
-    assert event.getPerfInfo()["count"] - before == 1
+    assert sol.symbolic == 1
+    linear = LinearSolver(Pattern(net, False))
+    data = linear.pattern.values(net.kn)
+    for scale in (1.0, 2.0, 2.0, 3.0):
+        linear.step(scale * data, np.ones(linear.pattern.size), singular=True)
+    assert linear.direct.mumps.jobs == {1: 1, 2: 3, 3: 4}
+    linear.close()
 
 
 def test_the_wall_stiffness_is_each_wall_spring_in_series_with_its_balls_other_contacts():

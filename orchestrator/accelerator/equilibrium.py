@@ -105,13 +105,14 @@ class _Problem:
         self.net, self.rotations = net, rotations
         self.bn = net.normal_operator(rotations)
         self.alpha = net.shifted_overlap()
-        self.load = load + self.bn.T @ (net.kn * np.maximum(net.overlap, 0.0))
+        self.load = load + net.normal_load(net.kn * np.maximum(net.overlap, 0.0), rotations)
         self.extra = np.zeros_like(load)
         self.pair = np.flatnonzero(~net.is_wall) if geometric and net.branch is not None else np.zeros(0, int)
         if len(self.pair):
             self.reach = net.overlap[self.pair] + np.linalg.norm(net.branch[self.pair], axis=1)
         self.pattern = Pattern(net, rotations)
         self.kt = None
+        self._at = None
         if rotations:
             self.bt = net.tangential_operator()
             self.gamma0 = net.wall_slip().ravel()
@@ -124,18 +125,21 @@ class _Problem:
         self.extra = -(self.bt.T @ (slip_force * ~stick[:, None]).ravel())
 
     def _geometry(self, x):
-        """Overlaps (m,), the normal operator and, for pairs, branch lengths at x."""
-        gap = self.alpha + self.bn @ x
-        if not len(self.pair):
-            return gap, self.bn, None
-        net, n = self.net, self.net.n
-        u = x[:3 * n].reshape(n, 3)
-        r = net.branch[self.pair] + u[net.b[self.pair]] - u[net.a[self.pair]]
-        length = np.linalg.norm(r, axis=1)
-        gap[self.pair] = self.reach - length
-        normal = net.normal.copy()
-        normal[self.pair] = r / length[:, None]
-        return gap, net.normal_operator(self.rotations, normal), (normal[self.pair], length)
+        """Overlaps (m,) and normals (m, 3) at x (the stored normals but for the pairs of
+        the exact geometry, along their present branches), the last x's kept."""
+        if self._at is not None and np.array_equal(self._at[0], x):
+            return self._at[1]
+        gap, normal = self.alpha + self.bn @ x, self.net.normal
+        if len(self.pair):
+            net, n = self.net, self.net.n
+            u = x[:3 * n].reshape(n, 3)
+            r = net.branch[self.pair] + u[net.b[self.pair]] - u[net.a[self.pair]]
+            length = np.linalg.norm(r, axis=1)
+            gap[self.pair] = self.reach - length
+            normal = net.normal.copy()
+            normal[self.pair] = r / length[:, None]
+        self._at = (x.copy(), (gap, normal))
+        return gap, normal
 
     def gap(self, x):
         return self._geometry(x)[0]
@@ -149,8 +153,8 @@ class _Problem:
         return float(e)
 
     def gradient(self, x) -> np.ndarray:
-        gap, bn, _ = self._geometry(x)
-        g = bn.T @ (self.net.kn * np.maximum(gap, 0.0)) - self.load - self.extra
+        gap, normal = self._geometry(x)
+        g = self.net.normal_load(self.net.kn * np.maximum(gap, 0.0), self.rotations, normal) - self.load - self.extra
         if self.rotations:
             g += self.bt.T @ (self.kt_rows * (self.gamma0 + self.bt @ x))
         return g
@@ -161,13 +165,7 @@ class _Problem:
         exact geometry, the pairs' present branches). It leaves out the geometric
         stiffness −kn α/|r| (I − n nᵀ) of a compressed pair (about 1e-3 kn here), so it
         stays positive definite and the Newton steps converge at that rate."""
-        _, _, pairs = self._geometry(x)
-        net = self.net
-        if pairs is None:
-            return self.pattern.values(net.kn * active, self.kt)
-        normals = net.normal.copy()
-        normals[self.pair] = pairs[0]
-        return self.pattern.values(net.kn * active, self.kt, normals)
+        return self.pattern.values(self.net.kn * active, self.kt, self._geometry(x)[1])
 
 
 def _held_dofs(h: sp.csr_matrix, net: Network, active: np.ndarray, rotations: bool) -> np.ndarray:

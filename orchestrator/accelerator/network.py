@@ -83,11 +83,11 @@ class Network:
         share = ARM_SHARE * np.maximum(self.overlap, 0.0)
         return self.radius[self.a] - share, np.where(self.b >= 0, rb - share, 0.0)
 
-    def normal_operator(self, rotations: bool = False, normal: np.ndarray | None = None) -> sp.csr_matrix:
-        """B_n (m × dofs): Δα = B_n ΔU (the normal rows of the paper's Aᵀ, eq. 2.12),
-        for the stored normals or for ``normal`` (m, 3). Built as CSR directly, a row per
-        contact: n on its first ball's dofs and −n on its second's, the lower-numbered ball first."""
-        normal = self.normal if normal is None else normal
+    def normal_operator(self, rotations: bool = False) -> sp.csr_matrix:
+        """B_n (m × dofs): Δα = B_n ΔU (the normal rows of the paper's Aᵀ, eq. 2.12).
+        Built as CSR directly, a row per contact: n on its first ball's dofs and −n on its
+        second's, the lower-numbered ball first."""
+        normal = self.normal
         pair = ~self.is_wall
         first, second = np.where(pair, np.minimum(self.a, self.b), self.a), np.maximum(self.a, self.b)
         sign = np.where(pair & (self.b < self.a), -1.0, 1.0)[:, None]      # the second ball first: −n
@@ -97,6 +97,14 @@ class Network:
         keep = np.concatenate([np.ones((self.m, 3), bool), np.repeat(pair[:, None], 3, axis=1)], axis=1)
         indptr = np.r_[0, np.cumsum(np.where(pair, 6, 3))]
         return sp.csr_matrix((data[keep], cols[keep], indptr), shape=(self.m, self.dofs(rotations)))
+
+    def normal_load(self, f: np.ndarray, rotations: bool = False, normal: np.ndarray | None = None) -> np.ndarray:
+        """B_nᵀ f (dofs,): each contact's normal value f (m,) along n on its first ball and
+        against it on its second (for the stored normals or for ``normal`` (m, 3))."""
+        v = (self.normal if normal is None else normal) * f[:, None]
+        nodes, pair = self.dofs(rotations) // 3, self.b >= 0
+        return np.stack([np.bincount(self.a, v[:, k], minlength=nodes)
+                         - np.bincount(self.b[pair], v[pair, k], minlength=nodes) for k in range(3)], axis=1).ravel()
 
     def tangential_operator(self) -> sp.csr_matrix:
         """B_t (3m × 6n): Δγ = B_t ΔU (the tangential rows of the paper's Aᵀ, eq. 2.12)."""

@@ -16,6 +16,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from orchestrator.accelerator.decomposition import Decomposed, Singular
 from orchestrator.accelerator.network import Network, skew
 
 CG_MAX_ITERATIONS = 5000
@@ -48,6 +49,7 @@ class Pattern:
         blocks, inverse = np.unique(np.concatenate(keys + [diagonal]), return_inverse=True)
         row, col = blocks // nodes, blocks % nodes
         start = np.searchsorted(row, np.arange(nodes + 1))        # each node row's first block
+        self.graph = (start, col)                                 # the node graph, CSR
         width = np.diff(start)[row]                               # blocks in its row
         r, c = np.arange(3)[:, None], np.arange(3)[None, :]
         # the entry (r, c) of block b: the node row's earlier entries, its earlier dof rows, the earlier blocks
@@ -101,54 +103,50 @@ class Pattern:
 
 
 class LinearSolver:
-    """H dx = r for matrices of one :class:`Pattern`: a sparse Cholesky through PETSc,
-    MUMPS told the matrix is SPD (``"mumps"``) or CHOLMOD (``"cholmod"``), the symbolic
+    """H dx = r for matrices of one :class:`Pattern`: a sparse Cholesky, the symbolic
     analysis once and a numeric factorisation per new set of values; or block-Jacobi CG
-    (``"cg"``). A matrix the factorisation finds singular (a floppy mode no hold caught)
-    is factorised again with REGULARISATION on its diagonal. Counts its factorisations,
-    their time and the regularised ones.
-
-    MUMPS runs on the ranks of ``comm`` (an mpi4py communicator; None: this process
-    alone): each rank passes the same values and load, sets its share of the rows, and
-    every rank gets the whole step. CHOLMOD and CG run on each rank alone."""
+    (``"cg"``). ``"mumps"``: MUMPS in METIS' nested-dissection order, on the ranks of
+    ``comm`` (an mpi4py communicator; None: this process alone) by a decomposition of the
+    network (:class:`~orchestrator.accelerator.decomposition.Decomposed`): every rank
+    passes the same values and load and gets the whole step. ``"cholmod"``: CHOLMOD
+    through PETSc, on each rank alone. A matrix the factorisation finds singular (a
+    floppy mode no hold caught) is factorised again with REGULARISATION on its diagonal.
+    Counts its factorisations, their time and the regularised ones."""
 
     def __init__(self, pattern: Pattern, kind: str = "mumps", cg_tolerance: float = 1e-12, comm=None):
         self.pattern, self.kind, self.cg_tolerance = pattern, kind, cg_tolerance
-        self.comm = comm if kind == "mumps" and comm is not None and comm.size > 1 else None
         self.factorisations = self.iterations = self.regularised = self.symbolic = 0
         self.factor_time = 0.0
         self.memory_mb = 0            # MUMPS' memory for the factorisation (INFOG(22), MB)
         self.data = None
         self.is_regularised = False   # the values last factorised carry REGULARISATION
-        if kind == "cg":
-            return
+        if kind == "mumps":
+            self.direct = Decomposed(pattern, comm if comm is not None and comm.size > 1 else None)
+            self.symbolic = self.direct.analyses
+        elif kind == "cholmod":
+            self._petsc()
+
+    def _petsc(self):
+        """The pattern as a PETSc matrix and a Cholesky of it through CHOLMOD."""
         from petsc4py import PETSc
 
         PETSc.Options().setValue("mat_cholmod_print", 0)     # a singular matrix is handled here, not printed
         self.petsc = PETSc
         self.error = PETSc.Error
-        self.petsc_comm = PETSc.COMM_SELF if self.comm is None else PETSc.Comm(self.comm)
-        p = pattern
-        ranks, rank = (1, 0) if self.comm is None else (self.comm.size, self.comm.rank)
-        lo, hi = (p.size * rank) // ranks, (p.size * (rank + 1)) // ranks      # this rank's rows
-        self.rows = slice(lo, hi)
-        self.local = slice(p.indptr[lo], p.indptr[hi])                         # their entries
-        self.local_indptr, self.local_indices = p.indptr[lo:hi + 1] - p.indptr[lo], p.indices[self.local]
-        self.mat = PETSc.Mat().createAIJ(size=((hi - lo, p.size), (hi - lo, p.size)),
-                                         csr=(self.local_indptr, self.local_indices, np.zeros(len(self.local_indices))),
-                                         comm=self.petsc_comm)
+        p = self.pattern
+        self.mat = PETSc.Mat().createAIJ(size=(p.size, p.size), csr=(p.indptr, p.indices, np.zeros(p.nnz)),
+                                         comm=PETSc.COMM_SELF)
         self.mat.setOption(PETSc.Mat.Option.SPD, True)
         self.rhs, self.x = self.mat.createVecLeft(), self.mat.createVecRight()
-        self.symbolic = 0
         self._new_factor()
 
     def _new_factor(self):
         """A new Cholesky (its symbolic analysis at the next factorisation): after a failed
-        one, whose state the solver libraries do not all take up again."""
+        one, whose state CHOLMOD does not take up again."""
         for name in ("pc", "ksp"):
             if hasattr(self, name):
                 getattr(self, name).destroy()
-        self.ksp = self.petsc.KSP().create(self.petsc_comm)
+        self.ksp = self.petsc.KSP().create(self.petsc.COMM_SELF)
         self.ksp.setType("preonly")
         self.pc = self.ksp.getPC()
         self.pc.setType("cholesky")
@@ -179,7 +177,7 @@ class LinearSolver:
     def _regularise(self):
         """The present values factorised again with REGULARISATION on the diagonal."""
         self.regularised += 1
-        if self.kind != "cg":
+        if self.kind == "cholmod":
             self._new_factor()
         self._factor(self._regularised(self.data))
         self.is_regularised = True
@@ -195,15 +193,20 @@ class LinearSolver:
         if self.kind == "cg":
             return
         t = time.perf_counter()
-        self.mat.setValuesCSR(self.local_indptr, self.local_indices, data[self.local])
-        self.mat.assemble()
-        self.ksp.setOperators(self.mat)
-        try:
-            self.ksp.setUp()
-        except self.error:
-            raise Mechanism("the stiffness matrix is singular (the factorisation failed)") from None
         if self.kind == "mumps":
-            self.memory_mb = max(self.memory_mb, self.pc.getFactorMatrix().getMumpsInfog(22))
+            try:
+                self.direct.factor(data)
+            except Singular as e:
+                raise Mechanism(f"the stiffness matrix is singular ({e})") from None
+            self.memory_mb = max(self.memory_mb, self.direct.memory_mb)
+        else:
+            self.mat.setValuesCSR(self.pattern.indptr, self.pattern.indices, data)
+            self.mat.assemble()
+            self.ksp.setOperators(self.mat)
+            try:
+                self.ksp.setUp()
+            except self.error:
+                raise Mechanism("the stiffness matrix is singular (the factorisation failed)") from None
         self.factor_time += time.perf_counter() - t
         self.factorisations += 1
 
@@ -211,15 +214,17 @@ class LinearSolver:
         """H⁻¹ r for the values last factorised; raises Mechanism where H is singular."""
         if self.kind == "cg":
             dx = self._cg(self.pattern.matrix(self.matrix_data), r)
+        elif self.kind == "mumps":
+            dx = self.direct.solve(r)
         else:
-            self.rhs.array[:] = r[self.rows]
+            self.rhs.array[:] = r
             try:
                 self.ksp.solve(self.rhs, self.x)
             except self.error:
                 raise Mechanism("the stiffness matrix is singular (the solve failed)") from None
             if self.ksp.getConvergedReason() < 0:
                 raise Mechanism("the stiffness matrix is singular (the factorisation failed)")
-            dx = self.x.array.copy() if self.comm is None else np.concatenate(self.comm.allgather(self.x.array))
+            dx = self.x.array.copy()
         if not np.all(np.isfinite(dx)):
             raise Mechanism("the stiffness matrix is numerically singular")
         if self.kind == "cg":      # converged to cg_tolerance, else _cg raised
@@ -249,8 +254,10 @@ class LinearSolver:
         return dx
 
     def close(self):
-        """Free the PETSc objects: on every rank of ``comm`` at once (where a garbage
-        collection freed them on one rank only, the others would never join)."""
+        """Free MUMPS' and PETSc's objects: on every rank of ``comm`` at once (where a
+        garbage collection freed them on one rank only, the others would never join)."""
+        if hasattr(self, "direct"):
+            self.direct.close()
         for name in ("pc", "ksp", "mat", "rhs", "x"):
             if hasattr(self, name):
                 getattr(self, name).destroy()
@@ -295,7 +302,7 @@ def condensed_stiffness(net: Network, motion: np.ndarray, rotations: bool = Fals
     balls = BallBlock(net, rotations, kind) if balls is None else balls
     kn, kt = balls.kn, balls.kt
     reach = np.einsum("md,md->m", net.normal, motion)
-    f = net.normal_operator(rotations).T @ (kn * reach)
+    f = net.normal_load(kn * reach, rotations)
     s = float(np.sum(kn * reach ** 2))
     if rotations:
         slip = motion - net.normal * reach[:, None]

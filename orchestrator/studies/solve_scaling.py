@@ -1,6 +1,7 @@
 """``make bench-solve``: the accelerator's network solve spread over the run's ranks
-(MUMPS on the communicator LIGGGHTS runs on) against the same solve on each rank alone
-(what a serial run does, and what every rank did before), side by side in one run under
+(the network split among the ranks LIGGGHTS runs on,
+:mod:`orchestrator.accelerator.decomposition`) against the same solve on one rank alone
+(what a serial run does), side by side in one run under
 ``mpirun -np 2 python3 -m orchestrator bench-solve``.
 
 The packing is the bench's frictionless 10k in the smooth bore
