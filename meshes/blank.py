@@ -34,6 +34,7 @@ class Blank:
     start: float = 0.0
     half: bool = False
     bounds: Optional[tuple] = None     # element boundaries along, 0 … length from ``start``; sets ``along``
+    dimple: Optional[tuple] = None     # (depth, at, width): an imperfection on the −y crown, :func:`dimple`
 
     def __post_init__(self):
         if self.bounds is not None:
@@ -48,7 +49,10 @@ class Blank:
                   ("thickness", 0 < self.thickness < self.outer_radius, f"in (0, outer_radius = {self.outer_radius})"),
                   ("length", self.length > 0, "> 0"),
                   ("around", self.around >= 8 and self.around % 4 == 0, "a multiple of 4, ≥ 8"),
-                  ("through", self.through >= 1, "≥ 1"), ("along", self.along >= 1, "≥ 1")]
+                  ("through", self.through >= 1, "≥ 1"), ("along", self.along >= 1, "≥ 1"),
+                  ("dimple", self.dimple is None or (len(self.dimple) == 3 and abs(self.dimple[0]) < self.thickness
+                                                     and self.dimple[2] > 0),
+                   "(depth with |depth| < thickness, at, width > 0)")]
         for name, ok, allowed in checks:
             if not ok:
                 raise ValueError(f"blank.{name} = {getattr(self, name)!r}: must be {allowed}")
@@ -61,6 +65,20 @@ class Blank:
     def element_lengths(self) -> np.ndarray:
         """Lengths of the elements along, from the rear end."""
         return np.diff(self.bounds) if self.bounds is not None else np.full(self.along, self.length / self.along)
+
+
+def dimple(points: np.ndarray, depth: float, at: float, width: float) -> np.ndarray:
+    """``points`` (n, 3) of a tube along x moved towards its axis (away from it where
+    ``depth`` < 0) by a dimple on the −y crown (the compressed side of a tube bent towards
+    −y): by depth·exp(−((x − at)/width)²)·max(−y/r, 0)², the same at every radius through
+    the wall, so that the wall keeps its thickness. A seeded imperfection, so that every mesh of a tube past its limit
+    point folds on the same branch."""
+    r = np.hypot(points[:, 1], points[:, 2])
+    crown = np.maximum(-points[:, 1], 0.0) / np.where(r > 0, r, 1.0)
+    inward = depth * np.exp(-((points[:, 0] - at) / width) ** 2) * crown ** 2
+    out = np.array(points, dtype=float, copy=True)
+    out[:, 1:] *= (1.0 - inward / np.where(r > 0, r, 1.0))[:, None]
+    return out
 
 
 def stations(length: float, size: float, fine_length: float, growth: float = 1.2, coarsest: float = 5.0,
@@ -100,6 +118,8 @@ def build(blank: Blank, comm: MPI.Comm = MPI.COMM_WORLD):
         mesh, _, facets = gmshio.model_to_mesh(gmsh.model, comm, 0, gdim=3)
     finally:
         gmsh.finalize()
+    if blank.dimple is not None:
+        mesh.geometry.x[:] = dimple(mesh.geometry.x, *blank.dimple)
     return mesh, facets
 
 

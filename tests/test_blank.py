@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from meshes.blank import Blank, build, stations
+from meshes.blank import Blank, build, dimple, stations
 from orchestrator.case import parse_case
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -53,6 +53,29 @@ def test_a_graded_blank_has_its_element_boundaries_on_the_nodes():
 def test_bounds_that_do_not_rise_from_0_to_the_length_are_refused():
     with pytest.raises(ValueError, match="blank.bounds: must rise from 0 to length = 30"):
         Blank(15.0, 0.3, 30.0, bounds=(0.0, 20.0, 10.0, 30.0))
+
+
+def test_a_dimpled_blank_is_the_calculix_deck_s_dimple():
+    """The seeded imperfection (meshes.blank.dimple) moves the blank's nodes as the
+    CalculiX deck's: outward by |depth| at its centre on the −y crown, the wall's
+    thickness kept, nothing on the +y side or far along; a dimple as deep as the wall is
+    refused, naming the field."""
+    from orchestrator.studies.limit_point_reference import mesh
+
+    depth, at, width = -0.03, 6.5, 1.5
+    plain = Blank(15.0, 0.3, 20.0, around=16, through=2, along=40, half=True)
+    dimpled = Blank(15.0, 0.3, 20.0, around=16, through=2, along=40, half=True, dimple=(depth, at, width))
+    x0, x1 = build(plain)[0].geometry.x, build(dimpled)[0].geometry.x
+    radial = np.hypot(x1[:, 1], x1[:, 2]) - np.hypot(x0[:, 1], x0[:, 2])
+    crown = np.isclose(x0[:, 0], at) & (x0[:, 1] < -14.0) & np.isclose(x0[:, 2], 0.0, atol=1e-9)
+    assert crown.sum() == 3 and np.allclose(radial[crown], -depth, atol=1e-12)
+    assert np.all(np.abs(radial[x0[:, 1] >= 0]) < 1e-12)
+    assert np.all(np.abs(radial[np.abs(x0[:, 0] - at) > 6 * width]) < 1e-12)
+    nodes, _ = mesh(16, 2, np.array([0.0, at, 2 * at]))
+    moved = np.hypot(*dimple(nodes, depth, at, width)[:, 1:].T) - np.hypot(*nodes[:, 1:].T)
+    assert abs(moved.max() + depth) < 1e-12 and moved.max() == pytest.approx(radial.max(), abs=1e-12)
+    with pytest.raises(ValueError, match="blank.dimple"):
+        Blank(15.0, 0.3, 20.0, dimple=(0.3, at, width))
 
 
 def elbow(**fem):

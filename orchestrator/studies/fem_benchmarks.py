@@ -337,14 +337,15 @@ TIE_PENALTY = 1e6          # N/mm³, the tip section's tie to its rigid body (ga
 def tip_driven_cantilever(around: int = 32, along: int = 50, through: int = 1, travel: float = 25.0,
                           max_step: float = 0.25, first_step: float = 0.05, quadrature_degree: int = 4,
                           volumetric_degree: int | None = None, grading: tuple | None = None,
-                          verbose: bool = False) -> dict:
+                          dimple: tuple | None = None, verbose: bool = False) -> dict:
     """The limit-point problem of orchestrator/studies/limit_point_reference.py on the project's
     tube: D 30, t 0.3, L 150, σy 250 MPa perfectly plastic, finite-strain J2, half model;
     the base clamped, the tip section tied (penalty) to a rigid body driven along −y to
     ``travel`` mm, its axial motion and rotation about z free (:class:`fem.rigid.RigidSection`).
     ``grading`` (size, fine_length) mm: elements ``size`` long from the base to
     ``fine_length``, then ×1.2 each up to 5 mm, the reference's grading
-    (:func:`meshes.blank.stations`; ``along`` is then ignored). Steps grow ×1.5 up to
+    (:func:`meshes.blank.stations`; ``along`` is then ignored). ``dimple`` (depth, at,
+    width) mm: the blank's seeded imperfection (:func:`meshes.blank.dimple`). Steps grow ×1.5 up to
     ``max_step`` mm, halved on failure.
     Returns {"travel_mm", "force_N" (whole tube), "peak_N", "F10_N", "F25_N",
     "newton_iterations", "time_per_iteration_s", "dofs", "tip_pose" (a_x, a_y mm, φ rad), ...}."""
@@ -352,7 +353,8 @@ def tip_driven_cantilever(around: int = 32, along: int = 50, through: int = 1, t
 
     t0 = time.perf_counter()
     bounds = None if grading is None else tuple(stations(LENGTH, *grading))
-    blank = Blank(D / 2, T, LENGTH, around=around, through=through, along=along, half=True, bounds=bounds)
+    blank = Blank(D / 2, T, LENGTH, around=around, through=through, along=along, half=True, bounds=bounds,
+                  dimple=dimple)
     along = blank.along
     mesh, facets = build(blank)
     solid = Solid(mesh, facets, LIMIT_STEEL, "finite_strain_j2", quadrature_degree=quadrature_degree,
@@ -394,7 +396,7 @@ def tip_driven_cantilever(around: int = 32, along: int = 50, through: int = 1, t
     return {**summarise(curve), "travel_mm": travels, "force_N": forces, "dofs": int(dofs), "around": around,
             "along": along, "through": through, "element_along_mm": LENGTH / along if grading is None else grading[0],
             "quadrature_degree": quadrature_degree, "volumetric_degree": volumetric_degree,
-            "grading": None if grading is None else list(grading),
+            "grading": None if grading is None else list(grading), "dimple": None if dimple is None else list(dimple),
             "newton_iterations": iterations, "failed_steps": failures, "tip_pose": tip.pose.tolist(),
             "time_per_iteration_s": newton_time / max(iterations, 1), "time_s": time.perf_counter() - t0}
 

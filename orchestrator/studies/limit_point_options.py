@@ -8,7 +8,9 @@ per option the peak load, F(10 mm), F(25 mm) and their errors against the refere
 Newton iterations and the time per iteration (s), and the force–travel curve. Runs
 already in ``--work`` or in that file (same options) are taken from there, not run
 again, and the file keeps the options not run now, their errors against the current
-reference. Units mm, N.
+reference. ``--dimpled``: the options marked so on the dimpled problem (the seeded
+imperfection of the CalculiX series orchestrator/studies/data/limit_point_dimple.json),
+against that series, into limit_point_options_dimple.json. Units mm, N.
 """
 from __future__ import annotations
 
@@ -16,9 +18,10 @@ import argparse
 import json
 from pathlib import Path
 
-from orchestrator.studies.limit_point_reference import TWO_THROUGH
+from orchestrator.studies.limit_point_reference import DIMPLE, DIMPLED, TWO_THROUGH
 
 OUT = TWO_THROUGH.with_name("limit_point_options.json")
+OUT_DIMPLED = TWO_THROUGH.with_name("limit_point_options_dimple.json")
 
 # name → tip_driven_cantilever options; 32 around and 50 along (3 mm) are the default elbow's size, the graded
 # two-through selective_32_t2_g0.3125 cases/elbow-fine.toml's element (fem_benchmarks.LIMIT_POINT_ELEMENT)
@@ -41,6 +44,11 @@ OPTIONS = {
 }
 
 
+# the options run on the dimpled problem too (--dimpled), as name_dimple
+DIMPLED_OPTIONS = {f"{name}_dimple": OPTIONS[name] | {"dimple": DIMPLE}
+                   for name in ("selective_32_t2_g0.625", "selective_32_t2_g0.3125")}
+
+
 def errors(result: dict, reference: dict) -> dict:
     return {k: result[f"{k}_N"] / reference[f"{k}_N"] - 1 for k in ("peak", "F10", "F25")}
 
@@ -52,11 +60,18 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python3 -m orchestrator.studies.limit_point_options",
                                  description=__doc__.splitlines()[0])
     ap.add_argument("--work", type=Path, default=Path("/tmp/limit-point-options"))
-    ap.add_argument("--out", type=Path, default=OUT)
-    ap.add_argument("--only", nargs="+", choices=list(OPTIONS), default=list(OPTIONS))
-    ap.add_argument("--reference", type=Path, default=TWO_THROUGH, help="the reference JSON")
+    ap.add_argument("--dimpled", action="store_true", help="the dimpled problem's options and reference")
+    ap.add_argument("--out", type=Path, default=None, help=f"default {OUT.name} (--dimpled: {OUT_DIMPLED.name})")
+    ap.add_argument("--only", nargs="+", choices=list(OPTIONS) + list(DIMPLED_OPTIONS), default=None)
+    ap.add_argument("--reference", type=Path, default=None, help="the reference JSON (default: the problem's series)")
     a = ap.parse_args(argv)
-    reference = json.loads(a.reference.read_text())["reference"]
+    options = DIMPLED_OPTIONS if a.dimpled else OPTIONS
+    a.only = a.only or list(options)
+    if not set(a.only) <= set(options):
+        ap.error(f"--only: {sorted(set(a.only) - set(options))} are not options of the "
+                 f"{'dimpled' if a.dimpled else 'plain'} problem (--dimpled selects the other)")
+    a.out = a.out or (OUT_DIMPLED if a.dimpled else OUT)
+    reference = json.loads((a.reference or (DIMPLED if a.dimpled else TWO_THROUGH)).read_text())["reference"]
     a.work.mkdir(parents=True, exist_ok=True)
     table = json.loads(a.out.read_text())["options"] if a.out.exists() else {}
     for r in table.values():
@@ -64,13 +79,13 @@ def main(argv=None) -> int:
     print(f"{'option':22s} {'dofs':>7s} {'peak':>8s} {'F10':>8s} {'F25':>8s} {'s/it':>6s} {'its':>5s}")
     for name in a.only:
         saved = a.work / f"{name}.json"
-        options = json.loads(json.dumps(OPTIONS[name]))       # as saved: tuples become lists
-        if saved.exists() and json.loads(saved.read_text()).get("options") == options:
+        chosen = json.loads(json.dumps(options[name]))       # as saved: tuples become lists
+        if saved.exists() and json.loads(saved.read_text()).get("options") == chosen:
             r = json.loads(saved.read_text())
-        elif table.get(name, {}).get("options") == options:
+        elif table.get(name, {}).get("options") == chosen:
             r = {**table[name], **table[name]["curve"]}
         else:
-            r = {**tip_driven_cantilever(**OPTIONS[name]), "options": OPTIONS[name]}
+            r = {**tip_driven_cantilever(**options[name]), "options": options[name]}
             saved.write_text(json.dumps(r))
         e = errors(r, reference)
         table[name] = {**{k: r[k] for k in ("options", "dofs", "peak_N", "peak_travel_mm", "F10_N", "F25_N",

@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-from meshes.blank import stations
+from meshes.blank import dimple as dimpled, stations
 
 D, T, LENGTH, E, NU, YIELD = 30.0, 0.3, 150.0, 200e3, 0.3, 250.0
 TRAVEL = 25.0                                  # mm, the tip's transverse travel
@@ -43,6 +43,10 @@ DATA = Path(__file__).resolve().parent / "data" / "limit_point.json"
 # The series with two elements through the wall (a plastic hinge's moment exact; C3D20R one through: 1.155 of
 # it), run by `make limit-point-reference` after the one above: the reference of the benchmark and options.
 TWO_THROUGH = DATA.with_name("limit_point_two_through.json")
+# The dimpled series (`--dimple`): the same problem with a seeded imperfection, 0.1 t outward on the compressed crown
+# where the second fold forms (6–7 mm from the base), so that every mesh folds on the same branch.
+DIMPLE = (-0.03, 6.5, 1.5)                     # depth, at, width (mm), meshes.blank.dimple
+DIMPLED = DATA.with_name("limit_point_dimple.json")
 TOLERANCE = 0.02                               # convergence: F(10 mm) of the two finest meshes along
 # The study: sizes along (mm) near the base, each meshed so to FINE_LENGTHS mm (the coarse two ran first
 # with 40 mm: the kink turned out to lie within 10 mm of the base), the checks' meshes.
@@ -92,13 +96,16 @@ def _lines(values, per_line: int = 16) -> str:
 
 
 def deck(around: int, through: int, along, increment: float = 0.004, max_increment: float = 0.03,
-         travel: float = TRAVEL) -> str:
+         travel: float = TRAVEL, dimple: tuple | None = None) -> str:
     """The CalculiX input deck (text); ``along`` as in :func:`mesh`, the tip driven to
     ``travel`` mm. Increments in fractions of 25 mm (automatic between the first and the
-    largest)."""
+    largest). ``dimple`` (depth, at, width) mm: the nodes moved by
+    :func:`meshes.blank.dimple`, as the project's blank with that dimple."""
     scale = TRAVEL / travel
     increment, max_increment = increment * scale, max_increment * scale
     nodes, elements = mesh(around, through, along)
+    if dimple is not None:
+        nodes = dimpled(nodes, *dimple)
     n = len(nodes)
     ref, rot = n + 1, n + 2
     x, z = nodes[:, 0], nodes[:, 2]
@@ -227,19 +234,21 @@ def run(around: int, through: int, along, work: Path, name: str | None = None, k
     return result
 
 
-def run_name(around: int, through: int, size: float, fine: float, travel: float, max_increment=None) -> str:
+def run_name(around: int, through: int, size: float, fine: float, travel: float, max_increment=None,
+             dimple: tuple | None = None) -> str:
     """The scratch name of a study run in ``--work``."""
     return (f"a{around}_t{through}_h{size:g}_f{fine:g}" + ("" if travel == TRAVEL else f"_d{travel:g}")
-            + ("" if max_increment is None else f"_m{max_increment:g}"))
+            + ("" if max_increment is None else f"_m{max_increment:g}")
+            + ("" if dimple is None else "_dimple" + "_".join(f"{v:g}" for v in dimple)))
 
 
 def check(around: int, through: int, size: float, fine: float, travel: float, max_increment, runs: list,
-          work: Path, known: dict) -> dict:
+          work: Path, known: dict, dimple: tuple | None = None) -> dict:
     """A run beside the study's run of the same ``size`` and ``fine`` length along (mm),
     ``around`` × ``through`` elements, to ``travel`` mm, with its largest increment
     ``max_increment`` (of 25 mm; None: the study's), and its relative changes against it."""
-    kw = {} if max_increment is None else {"max_increment": max_increment}
-    name = run_name(around, through, size, fine, travel, max_increment)
+    kw = ({} if max_increment is None else {"max_increment": max_increment}) | {"dimple": dimple}
+    name = run_name(around, through, size, fine, travel, max_increment, dimple)
     r = run(around, through, stations(LENGTH, size, fine), work, name=name, known=known, travel=travel, **kw)
     same = next(s for s in runs if s["element_along_mm"] == size and s["fine_length_mm"] == fine)
     r.update(fine_length_mm=fine, **{f"{k}_change": r[f"{k}_N"] / same[f"{k}_N"] - 1
@@ -275,7 +284,10 @@ def main(argv=None) -> int:
                     metavar=("SIZE", "FINE", "TRAVEL", "MAX_INCREMENT"),
                     help="the smaller-increment check: size and fine length along, travel (mm), the largest increment "
                          "(a fraction of 25 mm; the study's: 0.03); size 0: none")
+    ap.add_argument("--dimple", type=float, nargs=3, default=None, metavar=("DEPTH", "AT", "WIDTH"),
+                    help="a seeded imperfection on the compressed crown (mm; meshes.blank.dimple), in every run")
     a = ap.parse_args(argv)
+    dimple = None if a.dimple is None else tuple(a.dimple)
     known = {}           # the runs of this study's file and of the default one (another --through's checks)
     for path in {DATA, a.out}:
         old = json.loads(path.read_text()) if path.exists() else {}
@@ -283,7 +295,8 @@ def main(argv=None) -> int:
     runs = []
     for size, fine, travel in zip(a.sizes, a.fine_lengths, a.travels, strict=True):
         r = run(a.around, a.through, stations(LENGTH, size, fine), a.work,
-                name=run_name(a.around, a.through, size, fine, travel), known=known, travel=travel)
+                name=run_name(a.around, a.through, size, fine, travel, dimple=dimple), known=known, travel=travel,
+                dimple=dimple)
         runs.append({**r, "fine_length_mm": fine})
         print(f"{a.around} x {a.through}, {size:g} mm along to {fine:g} mm ({r['along']} along): peak {r['peak_N']:.2f} N "
               f"at {r['peak_travel_mm']:.2f} mm, F10 {r['F10_N']:.2f}, F25 {r['F25_N']:.2f} N, "
@@ -293,7 +306,7 @@ def main(argv=None) -> int:
               (a.around_check[0], a.through, *a.around_check[1:], None), (a.around, a.through, *a.increment_check))
     for key, (around, through, size, fine, travel, step) in zip(CHECKS, meshes):
         if size > 0:
-            checks[key] = check(int(around), int(through), size, fine, travel, step, runs, a.work, known)
+            checks[key] = check(int(around), int(through), size, fine, travel, step, runs, a.work, known, dimple)
     full = [r for r in runs if r["reached_mm"] >= TRAVEL - 1e-6]
     change = {k: rs[-1][f"{k}_N"] / rs[-2][f"{k}_N"] - 1 if len(rs) > 1 else math.nan
               for k, rs in (("peak", runs), ("F10", runs), ("F25", full))}
@@ -301,6 +314,7 @@ def main(argv=None) -> int:
     write_json(a.out, {
         "problem": __doc__.split("\n\n")[1], "code": ccx_version(), "element": "C3D20R",
         "units": {"length": "mm", "force": "N (whole tube)"},
+        "dimple_mm": None if dimple is None else {"depth": dimple[0], "at": dimple[1], "width": dimple[2]},
         "mesh": f"{a.around} around (full circumference), {a.through} through the wall, graded along: each run's size from the base to its "
                 f"fine_length_mm, then x1.2 per element up to 5 mm",
         "reference": {"peak_N": runs[-1]["peak_N"], "peak_travel_mm": runs[-1]["peak_travel_mm"],
