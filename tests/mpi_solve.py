@@ -1,5 +1,5 @@
-"""Run under ``mpirun -np 2`` by tests/test_mpi.py: the accelerator's network solve with
-MUMPS on both ranks against the same solve on each rank alone, on the cubic lattice of
+"""Run under ``mpirun -np 2`` by tests/test_mpi.py: the accelerator's network solve split
+between both ranks against the same solve on each rank alone, on the cubic lattice of
 tests/test_equilibrium.py (its analytic solution) and on the elbow's bed with floppy modes
 (the regularised refactorisation). Rank 0 prints one JSON line. SI units."""
 from __future__ import annotations
@@ -39,6 +39,7 @@ def main():
     out["bed_difference"] = float(np.abs(both.du - alone.du).max() / np.abs(alone.du).max())
     out["bed_regularised"] = [both.regularised, alone.regularised]
     out["bed_ratio"] = [both.model_ratio, alone.model_ratio]
+    out["bed_gflop"] = [max(comm.allgather(both.factor_gflop)), alone.factor_gflop]
     same = comm.allgather(both.du.tobytes())
     out["same_on_every_rank"] = all(s == same[0] for s in same)
     if comm.rank == 0:

@@ -76,9 +76,10 @@ def test_the_accelerator_relaxes_a_packing_on_two_ranks(tmp_path):
 
 
 def test_the_network_solve_on_two_ranks_is_the_solve_on_one(tmp_path):
-    """MUMPS on both ranks: the lattice's analytic solution to round-off with one symbolic
-    analysis; on the elbow's bed (floppy modes, refactorised with the regularisation) the
-    same step as the solve on one rank, to the factorisations' round-off, on every rank."""
+    """The solve split between both ranks: the lattice's analytic solution to round-off
+    with one symbolic analysis; on the elbow's bed (floppy modes, refactorised with the
+    regularisation) the same step as the solve on one rank, to the factorisations'
+    round-off, on every rank, each rank's factorisation (its part) under 3/4 of the whole."""
     r = mpirun(2, ROOT / "tests" / "mpi_solve.py")
     assert r.returncode == 0, r.stdout[-3000:] + r.stderr[-3000:]
     d = json.loads(r.stdout.strip().splitlines()[-1])
@@ -86,4 +87,5 @@ def test_the_network_solve_on_two_ranks_is_the_solve_on_one(tmp_path):
     assert d["lattice_symbolic"] == 1
     assert d["bed_regularised"][0] == d["bed_regularised"][1] > 0
     assert d["bed_difference"] < 1e-6 and d["same_on_every_rank"]
+    assert 0 < d["bed_gflop"][0] < 0.75 * d["bed_gflop"][1]     # each rank factorises its part only
     assert abs(d["bed_ratio"][0] - d["bed_ratio"][1]) < 1e-6 * d["bed_ratio"][1]

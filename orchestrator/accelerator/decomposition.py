@@ -137,6 +137,11 @@ class Decomposed:
         """This rank's MUMPS memory for its factorisation (MB)."""
         return 0 if self.mumps is None else self.mumps.memory_mb
 
+    @property
+    def flops(self) -> float:
+        """This rank's factorisation's floating-point operations (its part's)."""
+        return 0.0 if self.mumps is None else self.mumps.flops
+
     def close(self):
         if self.mumps is not None:
             self.mumps.close()

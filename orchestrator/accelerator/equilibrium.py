@@ -76,6 +76,7 @@ class Solution:
     factor_time_s: float = 0.0        # of solve_time_s: the numeric factorisations
     symbolic: int = 0                 # symbolic analyses (one per pattern: one per solve)
     memory_mb: int = 0                # MUMPS' memory for its factorisation (MB; 0 for CHOLMOD and CG)
+    factor_gflop: float = 0.0         # MUMPS' operations of one factorisation on this rank, its part's (1e9)
     regularised: int = 0              # factorisations that found the matrix singular and were regularised
     model_ratio: float = 0.0          # the model's own unbalanced ratio at the solution
     initial_model_ratio: float = float("nan")   # and before the first step
@@ -326,6 +327,7 @@ def solve(net: Network, force: np.ndarray, torque: np.ndarray | None = None,
     sol.factorisations, sol.linear_iterations = linear.factorisations, linear.iterations
     sol.factor_time_s, sol.symbolic = linear.factor_time, linear.symbolic
     sol.memory_mb, sol.regularised = linear.memory_mb, linear.regularised
+    sol.factor_gflop = linear.flops / 1e9
     if net.m:
         x[:3 * n] = shorten_freed(net, x[:3 * n].reshape(n, 3)).ravel()
     sol.du = x[:3 * n].reshape(n, 3)

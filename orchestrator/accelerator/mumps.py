@@ -130,6 +130,11 @@ class Mumps:
         """INFOG(22): memory of the factorisation over the ranks (MB)."""
         return int(self._s.infog[21])
 
+    @property
+    def flops(self) -> float:
+        """RINFOG(3): the elimination's floating-point operations (the last analysis' estimate)."""
+        return float(self._s.rinfog[2])
+
     def close(self):
         """Free MUMPS' instance (not after MPI's end, when the interpreter exits)."""
         s, self._s = getattr(self, "_s", None), None

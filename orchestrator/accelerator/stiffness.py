@@ -118,6 +118,7 @@ class LinearSolver:
         self.factorisations = self.iterations = self.regularised = self.symbolic = 0
         self.factor_time = 0.0
         self.memory_mb = 0            # MUMPS' memory for the factorisation (INFOG(22), MB)
+        self.flops = 0.0              # MUMPS' operations of one factorisation on this rank (its part's)
         self.data = None
         self.is_regularised = False   # the values last factorised carry REGULARISATION
         if kind == "mumps":
@@ -199,6 +200,7 @@ class LinearSolver:
             except Singular as e:
                 raise Mechanism(f"the stiffness matrix is singular ({e})") from None
             self.memory_mb = max(self.memory_mb, self.direct.memory_mb)
+            self.flops = self.direct.flops
         else:
             self.mat.setValuesCSR(self.pattern.indptr, self.pattern.indices, data)
             self.mat.assemble()

@@ -51,7 +51,8 @@ def timed_solve(state, settings, modes) -> tuple[dict, np.ndarray]:
         sol = solve(state.network, state.force, state.torque, settings, modes)
         wall = time.perf_counter() - t
         record = ({"ranks": 1 if settings.comm is None else settings.comm.size, "wall_s": wall,
-                   "factor_s": sol.factor_time_s, "factorisations": sol.factorisations, "symbolic": sol.symbolic,
+                   "factor_s": sol.factor_time_s, "factor_gflop": sol.factor_gflop,
+                   "factorisations": sol.factorisations, "symbolic": sol.symbolic,
                    "newton_iterations": sol.newton_iterations, "status": sol.status,
                    "model_ratio": sol.model_ratio}, sol.du)
     comm.Barrier()
@@ -99,7 +100,8 @@ def main(argv=None) -> int:
                 rows.append(row)
                 steps[row["ranks"]] = du
                 say(f"bench-solve: solve {k + 1} on {row['ranks']} rank(s): {row['wall_s']:.3f} s (factorisations "
-                    f"{row['factorisations']}, {row['factor_s']:.3f} s), {row['status']}, model ratio "
+                    f"{row['factorisations']}, {row['factor_s']:.3f} s, rank 0's {row['factor_gflop']:.2f} Gflop), "
+                    f"{row['status']}, model ratio "
                     f"{row['model_ratio']:.3g}")
     scene.close()
     if comm.rank == 0:
