@@ -178,18 +178,24 @@ validate-fem: setup
 # The tube past its limit point: the CalculiX (ccx, C3D20R) study of the softening branch, the element
 # length along halved from 2.5 mm (the criterion: F(10 mm) of the two finest within 2 %), one element through
 # the wall, written to orchestrator/studies/data/limit_point.json, then two through (the reference), written to
-# limit_point_two_through.json (long: about 2.5 h and 4 h on one core from scratch; ccx's scratch files in
-# runs/limit-point-ccx; runs already there or in the data files are not run again). Not a CI test.
+# limit_point_two_through.json, then two through with a seeded imperfection (limit_point_dimple.json; long:
+# about 2.5 h, 4 h and 2 h on one core from scratch; ccx's scratch files in runs/limit-point-ccx; runs
+# already there or in the data files are not run again). Not a CI test.
 limit-point-reference: setup
 	$(PYTHON) -m orchestrator.studies.limit_point_reference --work runs/limit-point-ccx
 	$(PYTHON) -m orchestrator.studies.limit_point_reference --work runs/limit-point-ccx --through 2 \
 	  --sizes 2.5 0.625 0.3125 0.15625 --fine-lengths 40 20 20 10 --travels 25 25 11 11 --through-check 0 0 \
 	  --around-check 0 0 0 0 --increment-check 0 0 0 0 --out orchestrator/studies/data/limit_point_two_through.json
+	$(PYTHON) -m orchestrator.studies.limit_point_reference --work runs/limit-point-ccx --through 2 --dimpled \
+	  --sizes 0.3125 0.15625 --fine-lengths 20 10 --travels 11 11 --through-check 0 0 \
+	  --around-check 0 0 0 0 --increment-check 0 0 0 0 --out orchestrator/studies/data/limit_point_dimple.json
 
 # The project's element and mesh options on the same problem against that reference, written to
-# orchestrator/studies/data/limit_point_options.json (long: 6-12 min an option). Not a CI test.
+# orchestrator/studies/data/limit_point_options.json, and the dimpled options against the dimpled series
+# (limit_point_options_dimple.json; long: 6-40 min an option). Not a CI test.
 limit-point-options: setup
 	$(PYTHON) -m orchestrator.studies.limit_point_options --work runs/limit-point-options
+	$(PYTHON) -m orchestrator.studies.limit_point_options --work runs/limit-point-options --dimpled
 
 # The tube alone pushed 2 mm into the elbow die's bend, with and without the leading plug (a few minutes).
 push-bend: setup

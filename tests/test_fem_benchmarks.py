@@ -92,3 +92,16 @@ def test_the_benchmark_runs_the_element_the_rule_asks_for_and_the_options_study_
     assert (fine.fem.fine_along, fine.fem.through) == (SOFTENING_ELEMENT[0], SOFTENING_THROUGH)
     stored = json.loads(study.OUT.read_text())["options"]["selective_32_t2_g0.3125"]
     assert stored["options"] == json.loads(json.dumps(benchmarks.LIMIT_POINT_ELEMENT))
+
+
+def test_the_dimpled_options_are_the_plain_ones_on_the_dimpled_blank(capsys):
+    """Each dimpled option is its plain option with the CalculiX series' own DIMPLE; a plain
+    option asked of the dimpled problem is refused (exit 2, naming --only), before any run."""
+    from orchestrator.studies import limit_point_options as study
+    from orchestrator.studies.limit_point_reference import DIMPLE
+
+    for name, options in study.DIMPLED_OPTIONS.items():
+        assert options == study.OPTIONS[name.removesuffix("_dimple")] | {"dimple": DIMPLE}
+    with pytest.raises(SystemExit) as e:
+        study.main(["--dimpled", "--only", "full_32x50"])
+    assert e.value.code == 2 and "--only" in capsys.readouterr().err

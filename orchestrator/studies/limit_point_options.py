@@ -71,7 +71,10 @@ def main(argv=None) -> int:
         ap.error(f"--only: {sorted(set(a.only) - set(options))} are not options of the "
                  f"{'dimpled' if a.dimpled else 'plain'} problem (--dimpled selects the other)")
     a.out = a.out or (OUT_DIMPLED if a.dimpled else OUT)
-    reference = json.loads((a.reference or (DIMPLED if a.dimpled else TWO_THROUGH)).read_text())["reference"]
+    a.reference = a.reference or (DIMPLED if a.dimpled else TWO_THROUGH)
+    if not a.reference.is_file():
+        ap.error(f"--reference: {a.reference} does not exist (`make limit-point-reference` writes it)")
+    reference = json.loads(a.reference.read_text())["reference"]
     a.work.mkdir(parents=True, exist_ok=True)
     table = json.loads(a.out.read_text())["options"] if a.out.exists() else {}
     for r in table.values():

@@ -43,7 +43,7 @@ DATA = Path(__file__).resolve().parent / "data" / "limit_point.json"
 # The series with two elements through the wall (a plastic hinge's moment exact; C3D20R one through: 1.155 of
 # it), run by `make limit-point-reference` after the one above: the reference of the benchmark and options.
 TWO_THROUGH = DATA.with_name("limit_point_two_through.json")
-# The dimpled series (`--dimple`): the same problem with a seeded imperfection, 0.1 t outward on the compressed crown
+# The dimpled series (`--dimpled`): the same problem with a seeded imperfection, 0.1 t outward on the compressed crown
 # where the second fold forms (6–7 mm from the base), so that every mesh folds on the same branch.
 DIMPLE = (-0.03, 6.5, 1.5)                     # depth, at, width (mm), meshes.blank.dimple
 DIMPLED = DATA.with_name("limit_point_dimple.json")
@@ -284,10 +284,11 @@ def main(argv=None) -> int:
                     metavar=("SIZE", "FINE", "TRAVEL", "MAX_INCREMENT"),
                     help="the smaller-increment check: size and fine length along, travel (mm), the largest increment "
                          "(a fraction of 25 mm; the study's: 0.03); size 0: none")
-    ap.add_argument("--dimple", type=float, nargs=3, default=None, metavar=("DEPTH", "AT", "WIDTH"),
-                    help="a seeded imperfection on the compressed crown (mm; meshes.blank.dimple), in every run")
+    ap.add_argument("--dimpled", action="store_true",
+                    help=f"every run with the seeded imperfection DIMPLE = {DIMPLE} (depth, at, width mm; "
+                         f"meshes.blank.dimple)")
     a = ap.parse_args(argv)
-    dimple = None if a.dimple is None else tuple(a.dimple)
+    dimple = DIMPLE if a.dimpled else None
     known = {}           # the runs of this study's file and of the default one (another --through's checks)
     for path in {DATA, a.out}:
         old = json.loads(path.read_text()) if path.exists() else {}
