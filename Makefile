@@ -187,7 +187,7 @@ limit-point-reference: setup
 	  --sizes 2.5 0.625 0.3125 0.15625 --fine-lengths 40 20 20 10 --travels 25 25 11 11 --through-check 0 0 \
 	  --around-check 0 0 0 0 --increment-check 0 0 0 0 --out orchestrator/studies/data/limit_point_two_through.json
 	$(PYTHON) -m orchestrator.studies.limit_point_reference --work runs/limit-point-ccx --through 2 --dimpled \
-	  --sizes 0.3125 0.15625 --fine-lengths 20 10 --travels 11 11 --through-check 0 0 \
+	  --sizes 0.625 0.3125 0.15625 --fine-lengths 20 20 10 --travels 11 11 11 --through-check 0 0 \
 	  --around-check 0 0 0 0 --increment-check 0 0 0 0 --out orchestrator/studies/data/limit_point_dimple.json
 
 # The project's element and mesh options on the same problem against that reference, written to

@@ -50,7 +50,8 @@ DIMPLED_OPTIONS = {f"{name}_dimple": OPTIONS[name] | {"dimple": DIMPLE}
 
 
 def errors(result: dict, reference: dict) -> dict:
-    return {k: result[f"{k}_N"] / reference[f"{k}_N"] - 1 for k in ("peak", "F10", "F25")}
+    """Relative errors of the loads (NaN where the reference has none: the data files write NaN as "nan")."""
+    return {k: float(result[f"{k}_N"]) / float(reference[f"{k}_N"]) - 1 for k in ("peak", "F10", "F25")}
 
 
 def main(argv=None) -> int:
