@@ -76,7 +76,6 @@ class Mumps:
         self._run(-1)
         s.icntl[0] = s.icntl[1] = s.icntl[2] = -1       # no output streams
         s.icntl[3] = 0
-        self.schur_size = 0
 
     def _run(self, job: int):
         if job in self.jobs:
@@ -100,7 +99,6 @@ class Mumps:
         self._point("jcn", np.asarray(cols, np.int32) + 1, _PINT)
         self._point("perm_in", np.arange(1, n + 1, dtype=np.int32), _PINT)
         s.icntl[6] = 1                                   # ICNTL(7): the order given
-        self.schur_size = schur
         if schur:
             self.schur = np.zeros((schur, schur))
             self._point("listvar_schur", np.arange(n - schur + 1, n + 1, dtype=np.int32), _PINT)

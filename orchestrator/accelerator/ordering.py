@@ -8,6 +8,7 @@ from __future__ import annotations
 import ctypes as C
 
 import numpy as np
+import scipy.sparse as sp
 
 LIBRARY = "libmetis.so.5"
 _OK = 1                           # METIS_OK
@@ -70,16 +71,12 @@ def split(indptr: np.ndarray, indices: np.ndarray, parts: int) -> np.ndarray:
     −1 for the separators. No edge joins two parts. Balanced for a power of 2."""
     n = len(indptr) - 1
     part = np.zeros(n, dtype=np.int64)
-    graph = None
+    graph = sp.csr_matrix((np.ones(len(indices)), indices, indptr), shape=(n, n))
     for new in range(1, parts):
         largest = int(np.argmax(np.bincount(part[part >= 0], minlength=new)))
         nodes = np.flatnonzero(part == largest)
         if len(nodes) < 3:
             break
-        if graph is None:
-            import scipy.sparse as sp
-
-            graph = sp.csr_matrix((np.ones(len(indices)), indices, indptr), shape=(n, n))
         sub = graph[nodes][:, nodes]
         side = bisect(sub.indptr, sub.indices)
         part[nodes[side == 1]] = new
