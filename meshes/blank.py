@@ -74,10 +74,10 @@ def dimple(points: np.ndarray, depth: float, at: float, width: float) -> np.ndar
     the wall, so that the wall keeps its thickness. A seeded imperfection, so that every mesh of a tube past its limit
     point folds on the same branch."""
     r = np.hypot(points[:, 1], points[:, 2])
-    crown = np.maximum(-points[:, 1], 0.0) / np.where(r > 0, r, 1.0)
-    inward = depth * np.exp(-((points[:, 0] - at) / width) ** 2) * crown ** 2
+    r = np.where(r > 0, r, 1.0)                  # a point on the axis stays
+    inward = depth * np.exp(-((points[:, 0] - at) / width) ** 2) * (np.maximum(-points[:, 1], 0.0) / r) ** 2
     out = np.array(points, dtype=float, copy=True)
-    out[:, 1:] *= (1.0 - inward / np.where(r > 0, r, 1.0))[:, None]
+    out[:, 1:] *= (1.0 - inward / r)[:, None]
     return out
 
 

@@ -87,13 +87,12 @@ class Network:
         """B_n (m × dofs): Δα = B_n ΔU (the normal rows of the paper's Aᵀ, eq. 2.12).
         Built as CSR directly, a row per contact: n on its first ball's dofs and −n on its
         second's, the lower-numbered ball first."""
-        normal = self.normal
         pair = ~self.is_wall
         first, second = np.where(pair, np.minimum(self.a, self.b), self.a), np.maximum(self.a, self.b)
         sign = np.where(pair & (self.b < self.a), -1.0, 1.0)[:, None]      # the second ball first: −n
         k = np.arange(3)
         cols = np.concatenate([3 * first[:, None] + k, 3 * second[:, None] + k], axis=1)       # (m, 6)
-        data = np.concatenate([sign * normal, -sign * normal], axis=1)
+        data = np.concatenate([sign * self.normal, -sign * self.normal], axis=1)
         keep = np.concatenate([np.ones((self.m, 3), bool), np.repeat(pair[:, None], 3, axis=1)], axis=1)
         indptr = np.r_[0, np.cumsum(np.where(pair, 6, 3))]
         return sp.csr_matrix((data[keep], cols[keep], indptr), shape=(self.m, self.dofs(rotations)))
