@@ -13,7 +13,7 @@ barycentric weights of its contact point: Σ F and Σ X × F are kept.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -169,11 +169,19 @@ class Fem:
         """The inner wall now."""
         return WallShape(self.tube.wall.points(self.tube.solid.u), self.tube.wall.triangles, self.sections)
 
-    def set_wall_loads(self, walls: WallContacts, mesh_index: int) -> np.ndarray:
+    def set_wall_loads(self, walls: WallContacts, mesh_index: int, friction: WallContacts | None = None) -> np.ndarray:
         """The contacts on wall ``mesh_index`` onto the FEM wall's nodes: the dead loads of
-        the next :meth:`advance`. Returns their forces on the wall (k, 3) N."""
+        the next :meth:`advance`; with ``friction``, the normal forces of ``walls`` and the
+        tangential ones of the contacts ``friction`` (another DEM state's). Returns the
+        forces on the wall (k, 3) N."""
         wall = self.tube.wall
-        tri, bary, force = wall_loads(walls, mesh_index, wall.points(self.tube.solid.u), wall.triangles)
+        points = wall.points(self.tube.solid.u)
+        tri, bary, force = wall_loads(walls, mesh_index, points, wall.triangles)
+        if friction is not None:
+            _, _, normal = wall_loads(replace(walls, force=walls.force_normal), mesh_index, points, wall.triangles)
+            tri_t, bary_t, tangential = wall_loads(replace(friction, force=friction.force_tangential), mesh_index,
+                                                   points, wall.triangles)
+            tri, bary, force = np.r_[tri, tri_t], np.r_[bary, bary_t], np.r_[normal, tangential]
         self.tube.set_wall_forces(tri, bary, force)
         self.barycentric = bary
         return force

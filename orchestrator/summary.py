@@ -74,6 +74,7 @@ def coupled_model(case, dem: dict, tube: dict, material: str) -> dict:
     return {**dem, **tube, "plasticity": "none" if case.fem.yield_stress is None else material,
             "coupling": COUPLING[case.coupling.scheme].format(
                 c=case.coupling, tangent=TANGENT[case.coupling.tangent],
+                friction=FRICTION_LOADS[case.coupling.friction_loads],
                 least=case.coupling.relax_fraction * case.load.relax_time * 1e3)}
 
 
@@ -86,7 +87,10 @@ COUPLING = {"staggered": "staggered, one pass per increment (no sub-iterations)"
                       "secant stiffness on the front plug; FEM and DEM iterated within each increment to a "
                       "force mismatch of {c.force_tolerance:g} and a wall change of {c.displacement_tolerance:g} t, "
                       "at most {c.max_iterations} FEM solves, interface acceleration {c.acceleration} (summary interface); "
-                      "the filler relaxed at least {least:.3g} ms in each iteration after the increment's first"}
+                      "the filler relaxed at least {least:.3g} ms in each iteration after the increment's first; "
+                      "the wall loads' friction {friction}"}
+FRICTION_LOADS = {"each": "each iteration's relaxed filler's",
+                  "first": "the increment's first relaxation's, held through its iterations"}
 
 
 BULGE_WALLS = ("tube: the dolfinx tube's deformed inner wall (STL swapped every increment); "

@@ -41,6 +41,35 @@ def test_random_wall_forces_keep_force_and_moment():
     np.testing.assert_allclose(moment, expected, rtol=0, atol=1e-12 * np.abs(np.cross(point / MM, force)).sum())
 
 
+def test_friction_of_another_state_replaces_only_the_tangential_loads():
+    """The wall loads of one state's normal contact forces and another's tangential ones
+    (coupling.friction_loads = "first"): with the same state both ways, its whole forces'
+    loads; with a frictionless copy as the friction, its normal forces' alone."""
+    from dataclasses import replace
+
+    from adapters.fem import Fem
+
+    fem = Fem(load_case(ROOT / "cases" / "elbow-short.toml"))
+    wall = fem.tube.wall
+    rng = np.random.default_rng(5)
+    k = 500
+    tri = rng.integers(len(wall.triangles), size=k)
+    point = np.einsum("kj,kjc->kc", rng.dirichlet(np.ones(3), size=k), wall.points()[wall.triangles[tri]]) * MM
+    normal, tangential, zeros = rng.standard_normal((k, 3)), 0.05 * rng.standard_normal((k, 3)), np.zeros((k, 3))
+    walls = WallContacts(np.zeros(k, int), tri, np.arange(k), zeros, point, zeros, normal + tangential, normal,
+                         tangential)
+    frictionless = replace(walls, force=normal, force_tangential=zeros)
+    fem.set_wall_loads(walls, 0)
+    whole = fem.loads()
+    fem.set_wall_loads(walls, 0, friction=walls)
+    np.testing.assert_allclose(fem.loads(), whole, rtol=0, atol=1e-12)
+    fem.set_wall_loads(frictionless, 0)
+    alone = fem.loads()
+    fem.set_wall_loads(walls, 0, friction=frictionless)
+    np.testing.assert_allclose(fem.loads(), alone, rtol=0, atol=1e-12)
+    assert np.abs(whole - alone).max() > 1e-3
+
+
 def test_barycentric_of_points_off_the_plane_is_their_projection():
     corners = np.array([[[0.0, 0, 0], [2, 0, 0], [0, 1, 0]]])
     np.testing.assert_allclose(barycentric(np.array([[0.5, 0.25, 3.0]]), corners), [[0.5, 0.25, 0.25]])

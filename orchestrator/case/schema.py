@@ -320,6 +320,11 @@ class Coupling(Section):
                                                                 "iteration after the increment's first, fraction of "
                                                                 "load.relax_time (its forces are checked against "
                                                                 "those the FEM carried either way)")
+    friction_loads: Literal["each", "first"] = Field(
+        "each", description="strong: the tangential (friction) part of the filler's wall loads: each interface "
+                            "iteration's relaxed filler's (each), or the increment's first relaxation's, held "
+                            "through its iterations (first: LIGGGHTS drops the wall contacts' history with every "
+                            "wall update, so an iteration's friction is what its relaxation rebuilt)")
 
 
 class Die(Section):

@@ -87,6 +87,7 @@ class ElbowScene(Coupled, FillerScene):
     interfaces: list = []      # strong: each increment's iterations (replaced, never mutated)
     front_state = None         # strong: (front section's position along the tube (m), column force (N)), last iteration
     secant = None              # strong: the column's last secant stiffness (N/m), column_secant
+    friction = None            # strong: the wall contacts whose friction the increment's loads keep (friction_loads)
     column_network = None      # strong: the column's stiffness (N/m) the network condensed last
 
     def open(self, point=None):
@@ -297,6 +298,7 @@ class ElbowScene(Coupled, FillerScene):
         tolerance = c.displacement_tolerance * self.fem.thickness_mm
         rows, previous, solved, omega, iterations = [], None, None, "", fem["newton_iterations"]
         self.front_state = None
+        self.friction = state["walls"] if c.friction_loads == "first" else None
         kind = {"aitken": InterfaceAitken, "iqn-ils": InterfaceQuasiNewton}.get(c.acceleration)
         accelerate = kind(self.fem.dot) if kind else None
         while True:
@@ -347,11 +349,12 @@ class ElbowScene(Coupled, FillerScene):
         FEM solve: the tube wall's contacts onto its nodes, the front plug's onto the front
         face; in the strong scheme also the filler's wall stiffness, ``anchored`` at the
         present wall, or (False) for the next increment's first solve at its extrapolated
-        motion, or (None) not yet. The state's wall contacts become :attr:`walls`. Returns
-        their forces on the tube wall (k, 3) N."""
+        motion, or (None) not yet; their friction that of :attr:`friction`'s contacts where
+        set (coupling.friction_loads = "first"). The state's wall contacts become
+        :attr:`walls`. Returns their forces on the tube wall (k, 3) N."""
         walls = self.walls = state["walls"]
         tube = self.dem.wall_index("tube")
-        force = self.fem.set_wall_loads(walls, tube)
+        force = self.fem.set_wall_loads(walls, tube, self.friction)
         self.fem.add_plug_load(walls, self.dem.wall_index("front"), self.fem.wall().frames()[0][-1])
         if self.strong and anchored is not None:
             fresh = not anchored or self.column_network is None
