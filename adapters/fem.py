@@ -176,9 +176,11 @@ class Fem:
         forces on the wall (k, 3) N."""
         wall = self.tube.wall
         points = wall.points(self.tube.solid.u)
-        tri, bary, force = wall_loads(walls, mesh_index, points, wall.triangles)
-        if friction is not None:
-            _, _, normal = wall_loads(replace(walls, force=walls.force_normal), mesh_index, points, wall.triangles)
+        if friction is None:
+            tri, bary, force = wall_loads(walls, mesh_index, points, wall.triangles)
+        else:
+            tri, bary, normal = wall_loads(replace(walls, force=walls.force_normal), mesh_index, points,
+                                           wall.triangles)
             tri_t, bary_t, tangential = wall_loads(replace(friction, force=friction.force_tangential), mesh_index,
                                                    points, wall.triangles)
             tri, bary, force = np.r_[tri, tri_t], np.r_[bary, bary_t], np.r_[normal, tangential]
