@@ -13,7 +13,7 @@ barycentric weights of its contact point: Σ F and Σ X × F are kept.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -48,15 +48,17 @@ def barycentric(points: np.ndarray, corners: np.ndarray) -> np.ndarray:
     return np.stack([1 - w1 - w2, w1, w2], axis=1)
 
 
-def wall_loads(walls: WallContacts, mesh_index: int, points_mm: np.ndarray, triangles: np.ndarray):
+def wall_loads(walls: WallContacts, mesh_index: int, points_mm: np.ndarray, triangles: np.ndarray,
+               force: np.ndarray | None = None):
     """The contacts on wall ``mesh_index`` as (triangle (k,), barycentric (k, 3), force
-    on the wall (k, 3) N), the contact points located in the deformed FEM triangles."""
+    on the wall (k, 3) N), the contact points located in the deformed FEM triangles;
+    ``force``: which of the contacts' forces on their particles (default ``walls.force``)."""
     on = walls.mesh == mesh_index
     tri = walls.triangle[on]
     if len(tri) and (tri.min() < 0 or tri.max() >= len(triangles)):
         raise ValueError(f"wall contact on triangle {tri.max()} of a wall of {len(triangles)} triangles")
     corners = points_mm[triangles[tri]]
-    return tri, barycentric(walls.point[on] / MM, corners), -walls.force[on]
+    return tri, barycentric(walls.point[on] / MM, corners), -(walls.force if force is None else force)[on]
 
 
 def carry(x: np.ndarray, before: tuple, after: tuple) -> np.ndarray:
@@ -179,10 +181,9 @@ class Fem:
         if friction is None:
             tri, bary, force = wall_loads(walls, mesh_index, points, wall.triangles)
         else:
-            tri, bary, normal = wall_loads(replace(walls, force=walls.force_normal), mesh_index, points,
-                                           wall.triangles)
-            tri_t, bary_t, tangential = wall_loads(replace(friction, force=friction.force_tangential), mesh_index,
-                                                   points, wall.triangles)
+            tri, bary, normal = wall_loads(walls, mesh_index, points, wall.triangles, walls.force_normal)
+            tri_t, bary_t, tangential = wall_loads(friction, mesh_index, points, wall.triangles,
+                                                   friction.force_tangential)
             tri, bary, force = np.r_[tri, tri_t], np.r_[bary, bary_t], np.r_[normal, tangential]
         self.tube.set_wall_forces(tri, bary, force)
         self.barycentric = bary
