@@ -231,6 +231,11 @@ class Fem:
         tube = self.tube
         return tube.nodal_norm(tube.loads - tube.filler_forces()) / max(tube.nodal_norm(tube.loads), 1e-300)
 
+    def spring_answer(self) -> float:
+        """The filler's answer to the last advance over its local springs' prediction
+        (fem.tube.Tube.spring_answer, dimensionless)."""
+        return self.tube.spring_answer()
+
     def add_plug_load(self, walls: WallContacts, mesh_index: int, centre: np.ndarray):
         """The filler's force on a rigid plug (the contacts on wall ``mesh_index``) onto
         the front face's nodes, as the plug carries it: the resultant and its moment

@@ -9,6 +9,7 @@ transverse motion is held.
 """
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -144,7 +145,7 @@ class Tube:
         self._plug_rate = 1.0
         self._substep = None                                  # mm: the last converged sub-step's stroke
         self.work = dict.fromkeys(WORK, 0.0)
-        self._foundation_form = self._anchor = None
+        self._foundation_form = self._springs_form = self._anchor = None
         if setup.filler_tangent:
             Q0 = fem.FunctionSpace(self.mesh, ("DG", 0))
             self._stiffness, self._cap = fem.Function(Q0), fem.Function(Q0)
@@ -153,8 +154,9 @@ class Tube:
             self._front_area = self.mesh.comm.allreduce(fem.assemble_scalar(fem.form(1.0 * self.ds_front)), op=MPI.SUM)
             self._network = FillerNetwork(self.mesh.comm, self._predicted)
             self.solid.add_operator(self._network)
-            term = self._foundation(self._stiffness, self._cap) + \
-                self._foundation(self._front_stiffness, self._front_cap, self.ds_front, away=1.0)
+            springs = self._foundation(self._stiffness, self._cap)
+            self._springs_form = fem.form(springs)
+            term = springs + self._foundation(self._front_stiffness, self._front_cap, self.ds_front, away=1.0)
         elif setup.foundation > 0:
             term = self._foundation(setup.foundation)
         if setup.filler_tangent or setup.foundation > 0:
@@ -274,10 +276,26 @@ class Tube:
             carried += self._foundation_forces()
         return carried
 
+    def spring_answer(self) -> float:
+        """The filler's measured answer to the last advance against its local springs'
+        prediction of it: (ΔL · P)/(P · P), ΔL the change (N, nodal) of the loads set from
+        the dead loads the advance carried, P the inner wall's springs' forces at the
+        present displacement (their predicted change). 1: the springs as stiff as the
+        filler answered; nan where they predict nothing (no springs, or the network's)."""
+        if self._springs_form is None:
+            return math.nan
+        P = -fem.assemble_vector(self._springs_form).array
+        pp = self.nodal_dot(P, P)
+        return self.nodal_dot(self.loads - self.solid.point_forces, P) / pp if pp > 0 else math.nan
+
+    def nodal_dot(self, f: np.ndarray, g: np.ndarray) -> float:
+        """The Euclidean product (N²) of two nodal force arrays over the whole tube."""
+        owned = 3 * self.solid.V.dofmap.index_map.size_local
+        return float(self.mesh.comm.allreduce(float(self._summed(f)[:owned] @ self._summed(g)[:owned]), op=MPI.SUM))
+
     def nodal_norm(self, f: np.ndarray) -> float:
         """The Euclidean norm (N) of a nodal force array over the whole tube."""
-        owned = 3 * self.solid.V.dofmap.index_map.size_local
-        return float(np.sqrt(self.mesh.comm.allreduce(float(np.sum(self._summed(f)[:owned] ** 2)), op=MPI.SUM)))
+        return math.sqrt(self.nodal_dot(f, f))
 
     def _foundation_forces(self) -> np.ndarray:
         """The foundation's nodal forces on the tube now (N, Function layout, ghost entries

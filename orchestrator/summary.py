@@ -74,7 +74,7 @@ def coupled_model(case, dem: dict, tube: dict, material: str) -> dict:
     return {**dem, **tube, "plasticity": "none" if case.fem.yield_stress is None else material,
             "coupling": COUPLING[case.coupling.scheme].format(
                 c=case.coupling, tangent=TANGENT[case.coupling.tangent],
-                friction=FRICTION_LOADS[case.coupling.friction_loads],
+                friction=FRICTION_LOADS[case.coupling.friction_loads], springs=SPRINGS[case.coupling.springs],
                 least=case.coupling.relax_fraction * case.load.relax_time * 1e3)}
 
 
@@ -88,9 +88,11 @@ COUPLING = {"staggered": "staggered, one pass per increment (no sub-iterations)"
                       "force mismatch of {c.force_tolerance:g} and a wall change of {c.displacement_tolerance:g} t, "
                       "at most {c.max_iterations} FEM solves, interface acceleration {c.acceleration} (summary interface); "
                       "the filler relaxed at least {least:.3g} ms in each iteration after the increment's first; "
-                      "the wall loads' friction {friction}"}
+                      "the wall loads' friction {friction}; the local springs {springs}"}
 FRICTION_LOADS = {"each": "each iteration's relaxed filler's",
                   "first": "the increment's first relaxation's, held through its iterations"}
+SPRINGS = {"fixed": "as derived", "measured": "scaled by the filler's measured answer to each re-solve (summary "
+                                              "interface spring_scale)"}
 
 
 BULGE_WALLS = ("tube: the dolfinx tube's deformed inner wall (STL swapped every increment); "

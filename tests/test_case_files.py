@@ -54,6 +54,8 @@ BAD = {
     "unknown coupling scheme": (edit("coupling", "scheme", "implicit"), "coupling.scheme"),
     "strong coupling of a DEM-only scene": (edit("coupling", "scheme", "strong"), "coupling.scheme"),
     "coupling force tolerance 0": (edit("coupling", "force_tolerance", 0.0), "coupling.force_tolerance"),
+    "measured springs of the network tangent": (lambda d: d.setdefault("coupling", {}).update(
+        springs="measured", tangent="network"), "coupling.springs"),
     "fill fraction and count": (both_fill_and_count, "fill_fraction"),
     "fill fraction too high": (edit("particles", "fill_fraction", 0.8), "particles.fill_fraction"),
     "no stiffness": (no_stiffness, "kn"),

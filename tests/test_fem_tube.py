@@ -203,6 +203,34 @@ def test_the_filler_tangent_is_a_compression_only_foundation(relief):
     assert 0.5 * relief / (P * area.sum()) < mismatch < k * expansion.max() / P
 
 
+@pytest.mark.parametrize("softer", [1.0, 0.4])
+def test_the_spring_answer_is_the_fillers_stiffness_over_the_springs(softer):
+    """The same half tube, its springs k per area anchored at rest, the pressure P as point
+    forces at each wall triangle's three quadrature points (barycentric 2/3, 1/6, 1/6).
+    After the advance a filler ``softer`` times as stiff answers the wall's motion: its
+    pressure falls by softer · k · (the expansion, interpolated from the corners) at
+    the same points. Tube.spring_answer, the change of the loads over the springs'
+    forces at that wall, is ``softer`` within 1 % (two routes to the same relief: point
+    forces on the triangles, the foundation's surface integral)."""
+    blank = Blank(15.0, 0.3, 30.0, around=16, along=6, half=True)
+    tube, area = _filled_tube(blank, filler_tangent=True)
+    X, tri = tube.wall.points(), tube.wall.triangles
+    bary = np.tile(np.full((3, 3), 1 / 6) + np.eye(3) / 2, (len(tri), 1))
+    which = np.repeat(np.arange(len(tri)), 3)
+    at = np.einsum("kc,kcd->kd", bary, X[tri[which]])
+    radial = at * [0, 1, 1] / np.linalg.norm(at[:, 1:], axis=1, keepdims=True)
+
+    def load(pressure):
+        tube.set_wall_forces(which, bary, (pressure * area[which] / 3)[:, None] * radial)
+    k = 50.0
+    load(P)
+    tube.set_filler_tangent(np.arange(len(area)), k * area, P * area, anchored=True)
+    assert tube.advance(0.0).converged
+    expansion = (np.linalg.norm(tube.wall.points(tube.solid.u)[:, 1:], axis=1) - np.linalg.norm(X[:, 1:], axis=1))
+    load(P - softer * k * np.einsum("kc,kc->k", bary, expansion[tri[which]]))
+    assert tube.spring_answer() == pytest.approx(softer, rel=0.01)
+
+
 @pytest.mark.parametrize("uniform", [1.0, 0.2])
 def test_the_filler_network_is_a_foundation_of_point_springs(uniform):
     """The same half tube with the filler's stiffness as a network term (FillerNetwork):

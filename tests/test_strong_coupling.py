@@ -14,21 +14,21 @@ from tests.test_elbow import ROOT, STEP_MM, small_elbow
 pytestmark = [pytest.mark.slow]
 
 
-@pytest.fixture(scope="module", params=[("none", "network", 1.0), ("aitken", "local", 0.0)],
-                ids=["last-solve-network", "aitken-local"])
+@pytest.fixture(scope="module", params=[("none", "network", 1.0, "fixed"), ("aitken", "local", 0.0, "measured")],
+                ids=["last-solve-network", "aitken-local-measured"])
 def strong(tmp_path_factory, request):
     """The scene after one strongly coupled increment (at most 3 FEM solves), its summary:
     the filler relaxed against the last FEM solve's wall with the network's condensed
     stiffness in the FEM, or against Aitken's relaxation of it with the local springs
-    (the default) and the interface iterations relaxed to the tolerance only (as the
-    elbow cases)."""
+    scaled by the filler's measured answer and the interface iterations relaxed to the
+    tolerance only (as the default elbow)."""
     from orchestrator.scenes import elbow
     from orchestrator.stage import Stage
 
-    acceleration, tangent, relax = request.param
+    acceleration, tangent, relax, springs = request.param
     data = small_elbow()
     data.update(symmetry="half", coupling={"scheme": "strong", "max_iterations": 3, "acceleration": acceleration,
-                                           "tangent": tangent, "relax_fraction": relax})
+                                           "tangent": tangent, "relax_fraction": relax, "springs": springs})
     data["load"].update(stroke=f"{STEP_MM} mm", increments=1)
     stage = Stage(parse_case(data), ROOT / "cases" / "elbow-small.toml", tmp_path_factory.mktemp("strong"))
     condensations = []
@@ -59,6 +59,23 @@ def test_the_interface_iterations_bring_the_fem_and_the_dem_together(strong):
     assert ("interface not converged" in summary["status"]) == (not record["converged"])
     assert summary["model"]["coupling"].startswith("strong")
     assert scene.column[0] > 0 and scene.column[1] > 0     # the filler column's stiffness and force on the front plug
+
+
+def test_the_measured_springs_are_scaled_within_their_bounds(strong):
+    """coupling.springs = "measured": after the increment's re-solves the local springs'
+    scale is the filler's answers' product within SPRING_SCALE, no longer 1, in the
+    summary and its model; "fixed" keeps 1."""
+    from orchestrator.scenes.elbow import SPRING_SCALE
+
+    scene, summary = strong
+    scale = summary["interface"]["spring_scale"]
+    assert scale == scene.spring_scale == scene.interfaces[-1]["spring_scale"]
+    if scene.case.coupling.springs == "fixed":
+        assert scale == 1.0 and "local springs as derived" in summary["model"]["coupling"]
+        return
+    assert scene.interfaces[-1]["iterations"] >= 2
+    assert SPRING_SCALE[0] <= scale <= SPRING_SCALE[1] and scale != 1.0
+    assert "scaled by the filler's measured answer" in summary["model"]["coupling"]
 
 
 def test_the_summary_splits_the_increments_work_into_first_and_later_iterations(strong):

@@ -325,6 +325,10 @@ class Coupling(Section):
                             "iteration's relaxed filler's (each), or the increment's first relaxation's, held "
                             "through its iterations (first: LIGGGHTS drops the wall contacts' history with every "
                             "wall update, so an iteration's friction is what its relaxation rebuilt)")
+    springs: Literal["fixed", "measured"] = Field(
+        "fixed", description="strong, tangent = \"local\": the local springs as derived (fixed), or scaled by the "
+                             "filler's measured answer to each interface re-solve against their prediction, the "
+                             "scale kept across increments (measured, ElbowScene.scale_springs)")
 
 
 class Die(Section):
@@ -410,6 +414,9 @@ class Case(BaseModel):
         if v["coupling"].scheme == "strong" and v["scene"] != "elbow":
             raise ValueError(f"coupling.scheme = \"strong\": for the elbow scene, not {v['scene']}; "
                              "use \"staggered\"")
+        if v["coupling"].springs == "measured" and v["coupling"].tangent != "local":
+            raise ValueError("coupling.springs = \"measured\": scales the local springs (coupling.tangent = "
+                             f"\"local\"), not {v['coupling'].tangent}")
         if v["symmetry"] == "half":
             if v["scene"] not in ("bulge", "elbow"):
                 raise ValueError(f"symmetry = \"half\": for the coupled scenes (bulge, elbow), not {v['scene']}; "

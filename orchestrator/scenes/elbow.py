@@ -51,6 +51,7 @@ PRECOMPRESS_PROBE = 0.01
 PRELOAD_SOLVES = 8      # FEM solves at stroke 0 at most, until the tube carries the filler's forces
 PRELOAD_TOLERANCE = 0.03  # to this share (preload_tube: the first increment gains little below)
 SECANT_MOTION = 1e-8    # m: the front plug's least motion between iterations for a column secant
+SPRING_SCALE = (0.05, 1.0)  # coupling.springs = "measured": the local springs' scale within these (scale_springs)
 ASYMMETRY = 0.5         # x wall thickness: a full model's wall further from its mirror image broke the symmetry
 
 
@@ -89,6 +90,7 @@ class ElbowScene(Coupled, FillerScene):
     secant = None              # strong: the column's last secant stiffness (N/m), column_secant
     friction = None            # strong: the wall contacts whose friction the increment's loads keep (friction_loads)
     column_network = None      # strong: the column's stiffness (N/m) the network condensed last
+    spring_scale = 1.0         # strong: the local springs' scale (coupling.springs, scale_springs)
 
     def open(self, point=None):
         """The tube, the walls on its inner wall and LIGGGHTS."""
@@ -304,13 +306,16 @@ class ElbowScene(Coupled, FillerScene):
         while True:
             wall = self.fem.wall()
             self.load_filler(state, anchored=None)
+            if rows and c.springs == "measured":
+                self.scale_springs(self.fem.spring_answer())
             mismatch = self.fem.filler_mismatch()
             change = math.nan if previous is None else float(np.abs(wall.points - previous.points).max())
             converged = mismatch <= c.force_tolerance and not change > tolerance
             rows.append({"force_mismatch": mismatch, "wall_change_mm": change, "newton_iterations": iterations,
                          "relax_steps": state["steps"]})
             self.say(f"  interface {len(rows)}: force mismatch {100 * mismatch:.3g} % (tolerance "
-                     f"{100 * c.force_tolerance:g} %), wall change {change:.3g} mm (tolerance {tolerance:.3g} mm){omega}; "
+                     f"{100 * c.force_tolerance:g} %), wall change {change:.3g} mm (tolerance {tolerance:.3g} mm){omega}"
+                     f"{'' if c.springs == 'fixed' else f', local springs x {self.spring_scale:.3g}'}; "
                      f"its FEM solve {iterations} Newton iterations, its relaxation {state['steps']} steps")
             if converged or len(rows) >= c.max_iterations:
                 break
@@ -340,8 +345,20 @@ class ElbowScene(Coupled, FillerScene):
                                               "force_mismatch": mismatch, "wall_change_mm": change,
                                               "mismatches": [r["force_mismatch"] for r in rows],
                                               "newton_iterations": [r["newton_iterations"] for r in rows],
-                                              "relax_steps": [r["relax_steps"] for r in rows]}]
+                                              "relax_steps": [r["relax_steps"] for r in rows],
+                                              "spring_scale": self.spring_scale}]
         return state
+
+    def scale_springs(self, answer: float):
+        """coupling.springs = "measured": the local springs' scale :attr:`spring_scale`
+        times the filler's answer to the last re-solve over their prediction
+        (adapters.fem.Fem.spring_answer), within SPRING_SCALE; kept for the next increments.
+        On the default elbow the derived springs' mismatch falls slowly and alike in sign
+        from iteration to iteration (a mode in which they are too stiff); the filler
+        answered 0.05–0.2 of their prediction after an increment's first re-solve, 0.3–0.75
+        near convergence (docs/model.md, the strongly coupled increment)."""
+        if math.isfinite(answer):
+            self.spring_scale = float(np.clip(self.spring_scale * answer, *SPRING_SCALE))
 
     @phase("loads")
     def load_filler(self, state: dict, anchored: bool | None = False) -> np.ndarray:
@@ -387,7 +404,8 @@ class ElbowScene(Coupled, FillerScene):
     def filler_stiffness(self, state: dict,
                          column: bool = True) -> tuple[np.ndarray, tuple[float, float], tuple | None]:
         """The filler's stiffness on the tube in the state ``state``: each wall contact's
-        along its normal (N/m, :func:`orchestrator.accelerator.stiffness.wall_stiffness`);
+        along its normal (N/m, :func:`orchestrator.accelerator.stiffness.wall_stiffness`,
+        times :attr:`spring_scale`);
         the filler column's against the front plug's motion along the tube with its
         force that way ((N/m, N), the network condensed on that motion,
         :func:`orchestrator.accelerator.stiffness.condensed_stiffness`, for a
@@ -404,8 +422,9 @@ class ElbowScene(Coupled, FillerScene):
         factor, _ = mat.walls(walls.mesh, symmetry)
         arm = walls.point - walls.x
         normal = arm / np.linalg.norm(arm, axis=1, keepdims=True)
-        contacts = wall_stiffness(dem.lmp.natoms, np.c_[pairs.i, pairs.j] - 1, pairs.normal,
-                                  np.full(len(pairs), mat.kn), walls.particle - 1, normal, mat.kn * factor)
+        contacts = self.spring_scale * wall_stiffness(dem.lmp.natoms, np.c_[pairs.i, pairs.j] - 1, pairs.normal,
+                                                      np.full(len(pairs), mat.kn), walls.particle - 1, normal,
+                                                      mat.kn * factor)
         net = network_from_contacts(dem.radii(), dem.positions(), np.c_[pairs.i, pairs.j] - 1, pairs.overlap,
                                     walls.particle - 1, walls.point, walls.overlap, mat.kn, mat.kt,
                                     wall_stiffness=factor)
@@ -560,7 +579,7 @@ class ElbowScene(Coupled, FillerScene):
         values.update(plug_offset=self.plug_offset, follow_updates=self.follow_updates,
                       precompression=self.precompression, account=self.account.values(),
                       limits_passed=self.limits_passed, interfaces=self.interfaces, column=self.column,
-                      secant=self.secant)
+                      secant=self.secant, spring_scale=self.spring_scale)
         arrays.update({f"walls.{f.name}": getattr(self.walls, f.name) for f in fields(WallContacts)})
         arrays["tangent"] = self.tangent
         return values, arrays
@@ -573,6 +592,7 @@ class ElbowScene(Coupled, FillerScene):
         self.column = tuple(values["column"])
         self.column_network = self.column[0]      # a checkpoint's column is the network's (load_filler)
         self.secant = values.get("secant")        # the column's; a checkpoint of an earlier version has none
+        self.spring_scale = values.get("spring_scale", 1.0)
         self.walls = WallContacts(**{f.name: arrays[f"walls.{f.name}"] for f in fields(WallContacts)})
         self.tangent = arrays["tangent"]
 
@@ -591,7 +611,8 @@ class ElbowScene(Coupled, FillerScene):
                "mean_iterations": float(np.mean(its)) if its else None, "unconverged_increments": late,
                "largest_force_mismatch": max((r["force_mismatch"] for r in rows), default=None),
                "newton_iterations": split("newton_iterations") if rows else None,
-               "relax_steps": split("relax_steps") if rows else None, "warning": None}
+               "relax_steps": split("relax_steps") if rows else None, "spring_scale": self.spring_scale,
+               "warning": None}
         if late:
             out["warning"] = (f"{len(late)} of {len(rows)} increments ended above the interface tolerances (force "
                               f"mismatch {100 * c.force_tolerance:g} %, wall change {c.displacement_tolerance:g} t) "
