@@ -352,7 +352,10 @@ class ElbowScene(Coupled, FillerScene):
     def scale_springs(self, answer: float):
         """coupling.springs = "measured": the local springs' scale :attr:`spring_scale`
         times the filler's answer to the last re-solve over their prediction
-        (adapters.fem.Fem.spring_answer), within SPRING_SCALE; kept for the next increments.
+        (adapters.fem.Fem.spring_answer), within SPRING_SCALE; kept for the next increments'
+        re-solves (their first solve, at the extrapolated motion, has the derived springs:
+        with the scale there, at 0.05 on the default elbow at 60.9 mm, the tube's Newton
+        diverged at every cutback).
         On the default elbow the derived springs' mismatch falls slowly and alike in sign
         from iteration to iteration (a mode in which they are too stiff); the filler
         answered 0.05–0.2 of their prediction after an increment's first re-solve, 0.3–0.75
@@ -367,8 +370,10 @@ class ElbowScene(Coupled, FillerScene):
         face; in the strong scheme also the filler's wall stiffness, ``anchored`` at the
         present wall, or (False) for the next increment's first solve at its extrapolated
         motion, or (None) not yet; their friction that of :attr:`friction`'s contacts where
-        set (coupling.friction_loads = "first"). The state's wall contacts become
-        :attr:`walls`. Returns their forces on the tube wall (k, 3) N."""
+        set (coupling.friction_loads = "first"). The anchored solves' local springs are
+        scaled by :attr:`spring_scale`; the first solve's at the extrapolated motion are as
+        derived. The state's wall contacts become :attr:`walls`. Returns their forces on
+        the tube wall (k, 3) N."""
         walls = self.walls = state["walls"]
         tube = self.dem.wall_index("tube")
         force = self.fem.set_wall_loads(walls, tube, self.friction)
@@ -378,7 +383,8 @@ class ElbowScene(Coupled, FillerScene):
             self.tangent, self.column, network = self.filler_stiffness(state, column=fresh)
             if anchored:
                 self.column = (self.column_secant(self.column), self.column[1])
-            self.fem.set_filler_tangent(walls, tube, self.tangent, anchored, front=self.column,
+            springs = self.tangent * (self.spring_scale if anchored else 1.0)
+            self.fem.set_filler_tangent(walls, tube, springs, anchored, front=self.column,
                                         network=network if anchored else None)
         return force
 
@@ -404,8 +410,7 @@ class ElbowScene(Coupled, FillerScene):
     def filler_stiffness(self, state: dict,
                          column: bool = True) -> tuple[np.ndarray, tuple[float, float], tuple | None]:
         """The filler's stiffness on the tube in the state ``state``: each wall contact's
-        along its normal (N/m, :func:`orchestrator.accelerator.stiffness.wall_stiffness`,
-        times :attr:`spring_scale`);
+        along its normal (N/m, :func:`orchestrator.accelerator.stiffness.wall_stiffness`);
         the filler column's against the front plug's motion along the tube with its
         force that way ((N/m, N), the network condensed on that motion,
         :func:`orchestrator.accelerator.stiffness.condensed_stiffness`, for a
@@ -422,9 +427,8 @@ class ElbowScene(Coupled, FillerScene):
         factor, _ = mat.walls(walls.mesh, symmetry)
         arm = walls.point - walls.x
         normal = arm / np.linalg.norm(arm, axis=1, keepdims=True)
-        contacts = self.spring_scale * wall_stiffness(dem.lmp.natoms, np.c_[pairs.i, pairs.j] - 1, pairs.normal,
-                                                      np.full(len(pairs), mat.kn), walls.particle - 1, normal,
-                                                      mat.kn * factor)
+        contacts = wall_stiffness(dem.lmp.natoms, np.c_[pairs.i, pairs.j] - 1, pairs.normal,
+                                  np.full(len(pairs), mat.kn), walls.particle - 1, normal, mat.kn * factor)
         net = network_from_contacts(dem.radii(), dem.positions(), np.c_[pairs.i, pairs.j] - 1, pairs.overlap,
                                     walls.particle - 1, walls.point, walls.overlap, mat.kn, mat.kt,
                                     wall_stiffness=factor)
