@@ -274,8 +274,7 @@ class Fem:
 
     def dot(self, a: np.ndarray, b: np.ndarray) -> float:
         """a · b over the tube's owned dofs (mm², arrays of :meth:`displacement`'s layout)."""
-        owned = 3 * self.tube.solid.V.dofmap.index_map.size_local
-        return self.comm.allreduce(float(a[:owned] @ b[:owned]), op=MPI.SUM)
+        return self.tube.owned_dot(a, b)
 
     def loads(self) -> np.ndarray:
         """A copy of the nodal loads set for the next advance (N, FEM layout): the last

@@ -284,18 +284,20 @@ class Tube:
         filler answered; nan where they predict nothing (no springs, or the network's)."""
         if self._springs_form is None:
             return math.nan
-        P = -fem.assemble_vector(self._springs_form).array
-        pp = self.nodal_dot(P, P)
-        return self.nodal_dot(self.loads - self.solid.point_forces, P) / pp if pp > 0 else math.nan
+        P = self._summed(-fem.assemble_vector(self._springs_form).array)
+        pp = self.owned_dot(P, P)
+        return self.owned_dot(self._summed(self.loads - self.solid.point_forces), P) / pp if pp > 0 else math.nan
 
-    def nodal_dot(self, f: np.ndarray, g: np.ndarray) -> float:
-        """The Euclidean product (N²) of two nodal force arrays over the whole tube."""
+    def owned_dot(self, a: np.ndarray, b: np.ndarray) -> float:
+        """a · b over the tube's owned dofs, all ranks (arrays of the Function layout whose
+        owned entries are whole: displacements, or nodal forces :meth:`_summed`)."""
         owned = 3 * self.solid.V.dofmap.index_map.size_local
-        return float(self.mesh.comm.allreduce(float(self._summed(f)[:owned] @ self._summed(g)[:owned]), op=MPI.SUM))
+        return float(self.mesh.comm.allreduce(float(a[:owned] @ b[:owned]), op=MPI.SUM))
 
     def nodal_norm(self, f: np.ndarray) -> float:
         """The Euclidean norm (N) of a nodal force array over the whole tube."""
-        return math.sqrt(self.nodal_dot(f, f))
+        summed = self._summed(f)
+        return math.sqrt(self.owned_dot(summed, summed))
 
     def _foundation_forces(self) -> np.ndarray:
         """The foundation's nodal forces on the tube now (N, Function layout, ghost entries
